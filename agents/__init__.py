@@ -1,0 +1,1 @@
+"""PPO on TorchRL for actuation-sequence optimisation."""

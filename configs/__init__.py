@@ -1,0 +1,1 @@
+"""Shipped manifests (``*.toml``), scenarios and actuation sequences, installed as ``vecsim.configs``."""

@@ -1,0 +1,1 @@
+"""Evaluation: comparisons with peers, benchmarks, robustness, identification, figures."""

@@ -1,0 +1,452 @@
+"""Deployer manifests: TOML files describing the bus, payloads, deployment, actuators, sensors and noise.
+
+The schema, with units and defaults, is in ``docs/MODEL.md``. ``load_manifest`` checks every key:
+an unknown key, a missing required key, a value of the wrong type or a non-physical body is a
+``ManifestError`` whose message names the file and the dotted key, e.g. ``payloads.P1.mass``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from vecsim.massprops import (
+    Box,
+    Configuration,
+    Cylinder,
+    PhysicsError,
+    PointMass,
+    configuration,
+    deployment_configurations,
+)
+
+
+class ManifestError(ValueError):
+    """A manifest that cannot be used; the message names the file and the key."""
+
+
+REQUIRED = object()  # marks a required key in the schemas below
+
+# section -> {key: (kind, default)}; kinds: "float", "int", "vector3", "matrix", "str", "strings".
+SCHEMA = {
+    "simulation": {
+        "dt": ("float", 0.1),
+        "slot_duration": ("float", 5.0),
+        "max_slots": ("int", 10),
+        "rate_limit": ("float", math.radians(5.0)),
+    },
+    "thrusters": {
+        "torque": ("matrix", REQUIRED),
+        "pwm_frequency": ("float", 2.0),
+        "valve_time_constant": ("float", 0.02),
+        "min_on_time": ("float", 0.02),
+    },
+    "wheels": {
+        "axes": ("matrix", REQUIRED),
+        "rotor_inertia": ("float", REQUIRED),
+        "motor_constant": ("float", REQUIRED),
+        "resistance": ("float", REQUIRED),
+        "inductance": ("float", REQUIRED),
+        "friction": ("float", REQUIRED),
+        "supply_voltage": ("float", REQUIRED),
+    },
+    "magnetorquers": {
+        "max_dipole": ("float", REQUIRED),
+        "field_inertial": ("vector3", REQUIRED),
+    },
+    "gyro": {
+        "noise_sigma": ("float", REQUIRED),
+        "bias_sigma": ("float", 0.0),
+        "rate_hz": ("float", 10.0),
+    },
+    "noise": {
+        "thruster_scale_sigma": ("float", 0.0),
+        "wheel_voltage_sigma": ("float", 0.0),
+        "dipole_sigma": ("float", 0.0),
+        "disturbance_torque_sigma": ("float", 0.0),
+        "omega0_sigma": ("float", 0.0),
+    },
+}
+BODY_SCHEMA = {
+    "box": {"mass": "float", "size": "vector3", "position": "vector3", "rotation": "matrix"},
+    "cylinder": {
+        "mass": "float",
+        "radius": "float",
+        "length": "float",
+        "axis": "vector3",
+        "position": "vector3",
+    },
+    "point": {"mass": "float", "position": "vector3"},
+}
+BODY_OPTIONAL = {"rotation"}
+TOP_LEVEL = {"name", "description", "bus", "payloads", "deployment", *SCHEMA}
+OPTIONAL_SECTIONS = {"noise", "simulation"}
+
+
+@dataclass(frozen=True)
+class Thrusters:
+    """``torque`` (3, N) N m of each thruster at full output about the centre of mass (pure
+    couples); PWM at ``pwm_frequency`` Hz; first-order valve of ``valve_time_constant`` s; pulses
+    shorter than ``min_on_time`` s are not fired."""
+
+    torque: np.ndarray
+    pwm_frequency: float
+    valve_time_constant: float
+    min_on_time: float
+
+
+@dataclass(frozen=True)
+class Wheels:
+    """``axes`` (M, 3) unit spin axes; DC motor constants (paper Eqs. 9-10) in SI units."""
+
+    axes: np.ndarray
+    rotor_inertia: float
+    motor_constant: float
+    resistance: float
+    inductance: float
+    friction: float
+    supply_voltage: float
+
+
+@dataclass(frozen=True)
+class Magnetorquers:
+    """Three orthogonal rods of ``max_dipole`` A m^2 each; ``field_inertial`` (3,) T."""
+
+    max_dipole: float
+    field_inertial: np.ndarray
+
+
+@dataclass(frozen=True)
+class Gyro:
+    """White noise ``noise_sigma`` rad/s per sample, constant bias drawn with ``bias_sigma`` rad/s
+    per axis and realisation, sampled at ``rate_hz``."""
+
+    noise_sigma: float
+    bias_sigma: float
+    rate_hz: float
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Per-realisation actuation errors and disturbances (1-sigma values).
+
+    ``thruster_scale_sigma``, ``wheel_voltage_sigma``, ``dipole_sigma``: relative output errors;
+    ``disturbance_torque_sigma``: N m per axis, constant over a run; ``omega0_sigma``: rad/s per
+    axis of the unknown initial body rate.
+    """
+
+    thruster_scale_sigma: float
+    wheel_voltage_sigma: float
+    dipole_sigma: float
+    disturbance_torque_sigma: float
+    omega0_sigma: float
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Integration step ``dt`` s, actuation slot length ``slot_duration`` s, at most ``max_slots``
+    slots an episode, termination when any |omega| component exceeds ``rate_limit`` rad/s."""
+
+    dt: float
+    slot_duration: float
+    max_slots: int
+    rate_limit: float
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A parsed, validated manifest. ``configurations`` are the candidate configurations."""
+
+    name: str
+    source: str
+    configurations: tuple
+    thrusters: Thrusters
+    wheels: Wheels
+    magnetorquers: Magnetorquers
+    gyro: Gyro
+    noise: Noise
+    simulation: Simulation
+
+    @property
+    def n_thrusters(self) -> int:
+        return self.thrusters.torque.shape[1]
+
+    @property
+    def n_wheels(self) -> int:
+        return self.wheels.axes.shape[0]
+
+    def configuration(self, stage: int) -> Configuration:
+        """The candidate configuration with index ``stage`` (0 = everything aboard)."""
+        if not 0 <= stage < len(self.configurations):
+            raise ManifestError(
+                f"{self.source}: stage {stage} does not exist; valid stages are "
+                f"0..{len(self.configurations) - 1} ({[c.name for c in self.configurations]})"
+            )
+        return self.configurations[stage]
+
+
+def _coerce(source: str, key: str, kind: str, value):
+    """Check one value against its kind; return it as float, int, str, list or ndarray."""
+    where = f"{source}: {key}"
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ManifestError(f"{where} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ManifestError(f"{where} must be finite, got {value!r}")
+        return float(value)
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ManifestError(f"{where} must be an integer, got {value!r}")
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ManifestError(f"{where} must be a string, got {value!r}")
+        return value
+    if kind == "strings":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ManifestError(f"{where} must be a list of names, got {value!r}")
+        return value
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ManifestError(f"{where} must be numeric, got {value!r}") from None
+    if kind == "vector3" and array.shape != (3,):
+        raise ManifestError(f"{where} must be 3 numbers, got {value!r}")
+    if kind == "matrix" and (array.ndim != 2 or array.size == 0):
+        raise ManifestError(f"{where} must be a non-empty list of rows, got {value!r}")
+    if not np.all(np.isfinite(array)):
+        raise ManifestError(f"{where} must be finite, got {value!r}")
+    return array
+
+
+def _section(source: str, name: str, table, schema: dict) -> dict:
+    """Validate ``table`` against ``schema``: unknown keys and missing required keys name the key."""
+    if not isinstance(table, dict):
+        raise ManifestError(f"{source}: [{name}] must be a table, got {table!r}")
+    unknown = sorted(set(table) - set(schema))
+    if unknown:
+        raise ManifestError(
+            f"{source}: unknown key {name}.{unknown[0]} (known keys of [{name}]: {sorted(schema)})"
+        )
+    out = {}
+    for key, (kind, default) in schema.items():
+        if key not in table:
+            if default is REQUIRED:
+                raise ManifestError(f"{source}: missing required key {name}.{key}")
+            out[key] = default
+        else:
+            out[key] = _coerce(source, f"{name}.{key}", kind, table[key])
+    return out
+
+
+def _body(source: str, key: str, table) -> Box | Cylinder | PointMass:
+    if not isinstance(table, dict):
+        raise ManifestError(f"{source}: {key} must be a table, got {table!r}")
+    shape = table.get("shape")
+    if shape not in BODY_SCHEMA:
+        raise ManifestError(
+            f"{source}: {key}.shape must be one of {sorted(BODY_SCHEMA)}, got {shape!r}"
+        )
+    schema = BODY_SCHEMA[shape]
+    unknown = sorted(set(table) - set(schema) - {"shape"})
+    if unknown:
+        raise ManifestError(
+            f"{source}: unknown key {key}.{unknown[0]} (a {shape} has {sorted(schema)})"
+        )
+    values = {}
+    for field_name, kind in schema.items():
+        if field_name not in table:
+            if field_name in BODY_OPTIONAL:
+                continue
+            raise ManifestError(f"{source}: missing required key {key}.{field_name}")
+        values[field_name] = _coerce(source, f"{key}.{field_name}", kind, table[field_name])
+    cls = {"box": Box, "cylinder": Cylinder, "point": PointMass}[shape]
+    body = cls(name=key, **values)
+    try:
+        body.validate()
+    except PhysicsError as err:
+        raise ManifestError(f"{source}: {err}") from None
+    return body
+
+
+def _positive(source: str, key: str, value: float, allow_zero: bool = False) -> None:
+    if value < 0.0 or (value == 0.0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ManifestError(f"{source}: {key} must be {bound}, got {value!r}")
+
+
+def _configurations(source: str, bus, payloads: dict, table) -> tuple:
+    """Configurations from ``[deployment]``: either ``order`` (stages 0..N) or an explicit list
+    ``configurations = [{name = "...", aboard = [...]}, ...]``."""
+    if not isinstance(table, dict):
+        raise ManifestError(f"{source}: [deployment] must be a table, got {table!r}")
+    unknown = sorted(set(table) - {"order", "configurations"})
+    if unknown:
+        raise ManifestError(
+            f"{source}: unknown key deployment.{unknown[0]} "
+            "(known keys of [deployment]: ['configurations', 'order'])"
+        )
+    if ("order" in table) == ("configurations" in table):
+        raise ManifestError(
+            f"{source}: [deployment] needs exactly one of deployment.order or "
+            "deployment.configurations"
+        )
+    try:
+        if "order" in table:
+            order = _coerce(source, "deployment.order", "strings", table["order"])
+            configs = deployment_configurations(bus, payloads, order)
+        else:
+            entries = table["configurations"]
+            if not isinstance(entries, list) or not entries:
+                raise ManifestError(
+                    f"{source}: deployment.configurations must be a non-empty list of tables"
+                )
+            configs = []
+            for index, entry in enumerate(entries):
+                key = f"deployment.configurations[{index}]"
+                spec = _section(
+                    source, key, entry, {"name": ("str", ""), "aboard": ("strings", REQUIRED)}
+                )
+                configs.append(
+                    configuration(bus, payloads, spec["aboard"], stage=index, name=spec["name"])
+                )
+    except PhysicsError as err:
+        raise ManifestError(f"{source}: {err}") from None
+    if len(configs) < 2:
+        raise ManifestError(f"{source}: [deployment] must give at least 2 configurations")
+    return tuple(configs)
+
+
+def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
+    """Validate a manifest already read from TOML (``data``) and build its configurations."""
+    unknown = sorted(set(data) - TOP_LEVEL)
+    if unknown:
+        raise ManifestError(f"{source}: unknown key {unknown[0]} (known: {sorted(TOP_LEVEL)})")
+    for required in sorted(TOP_LEVEL - OPTIONAL_SECTIONS - {"name", "description"}):
+        if required not in data:
+            raise ManifestError(f"{source}: missing required section [{required}]")
+    sections = {name: _section(source, name, data.get(name, {}), SCHEMA[name]) for name in SCHEMA}
+
+    bus = _body(source, "bus", data["bus"])
+    if not isinstance(data["payloads"], dict) or not data["payloads"]:
+        raise ManifestError(f"{source}: [payloads] must hold at least one payload table")
+    payloads = {
+        name: _body(source, f"payloads.{name}", table) for name, table in data["payloads"].items()
+    }
+    configs = _configurations(source, bus, payloads, data["deployment"])
+
+    thr = sections["thrusters"]
+    if thr["torque"].shape[0] != 3:
+        raise ManifestError(
+            f"{source}: thrusters.torque must have 3 rows (x, y, z) and one column per thruster, "
+            f"got shape {thr['torque'].shape}"
+        )
+    _positive(source, "thrusters.pwm_frequency", thr["pwm_frequency"])
+    _positive(source, "thrusters.valve_time_constant", thr["valve_time_constant"], allow_zero=True)
+    _positive(source, "thrusters.min_on_time", thr["min_on_time"], allow_zero=True)
+
+    whl = sections["wheels"]
+    if whl["axes"].shape[1] != 3:
+        raise ManifestError(
+            f"{source}: wheels.axes must be a list of 3-vectors, got shape {whl['axes'].shape}"
+        )
+    norms = np.linalg.norm(whl["axes"], axis=1)
+    if np.any(norms == 0.0):
+        raise ManifestError(f"{source}: wheels.axes has a zero vector: {whl['axes'].tolist()}")
+    whl["axes"] = whl["axes"] / norms[:, None]
+    for key in ("rotor_inertia", "motor_constant", "resistance", "inductance", "supply_voltage"):
+        _positive(source, f"wheels.{key}", whl[key])
+    _positive(source, "wheels.friction", whl["friction"], allow_zero=True)
+
+    mtq = sections["magnetorquers"]
+    _positive(source, "magnetorquers.max_dipole", mtq["max_dipole"], allow_zero=True)
+
+    gyro = sections["gyro"]
+    for key in ("noise_sigma", "bias_sigma"):
+        _positive(source, f"gyro.{key}", gyro[key], allow_zero=True)
+    _positive(source, "gyro.rate_hz", gyro["rate_hz"])
+    for key, value in sections["noise"].items():
+        _positive(source, f"noise.{key}", value, allow_zero=True)
+
+    sim = sections["simulation"]
+    for key in ("dt", "slot_duration", "rate_limit"):
+        _positive(source, f"simulation.{key}", sim[key])
+    if sim["max_slots"] < 1:
+        raise ManifestError(f"{source}: simulation.max_slots must be >= 1, got {sim['max_slots']}")
+    _check_steps(source, sim, thr, gyro)
+
+    # The rotors' spin-axis inertia is part of the locked-wheel inertia; what is left must still
+    # be positive definite (see vecsim.dynamics.Plant).
+    wheel_inertia = whl["rotor_inertia"] * whl["axes"].T @ whl["axes"]
+    for config in configs:
+        if np.linalg.eigvalsh(config.massprops.inertia - wheel_inertia)[0] <= 0.0:
+            raise ManifestError(
+                f"{source}: configuration '{config.name}': inertia minus the wheels' spin-axis "
+                "inertia is not positive definite"
+            )
+
+    return Manifest(
+        name=_coerce(source, "name", "str", data.get("name", Path(source).stem)),
+        source=source,
+        configurations=configs,
+        thrusters=Thrusters(**thr),
+        wheels=Wheels(**whl),
+        magnetorquers=Magnetorquers(**mtq),
+        gyro=Gyro(**gyro),
+        noise=Noise(**sections["noise"]),
+        simulation=Simulation(**sim),
+    )
+
+
+def steps_in(duration: float, dt: float) -> int | None:
+    """Number of whole steps of ``dt`` in ``duration``, or None when it is not a whole number."""
+    n = round(duration / dt)
+    return n if n >= 1 and abs(n * dt - duration) <= 1e-9 * duration else None
+
+
+def _check_steps(source: str, sim: dict, thr: dict, gyro: dict) -> None:
+    dt = sim["dt"]
+    if steps_in(sim["slot_duration"], dt) is None:
+        raise ManifestError(
+            f"{source}: simulation.slot_duration {sim['slot_duration']} s is not a whole number of "
+            f"simulation.dt {dt} s steps"
+        )
+    if steps_in(1.0 / gyro["rate_hz"], dt) is None:
+        raise ManifestError(
+            f"{source}: gyro.rate_hz {gyro['rate_hz']} gives a sample period that is not a whole "
+            f"number of simulation.dt {dt} s steps"
+        )
+    if dt > 1.0 / thr["pwm_frequency"]:
+        raise ManifestError(
+            f"{source}: simulation.dt {dt} s is longer than the PWM period "
+            f"{1.0 / thr['pwm_frequency']} s (thrusters.pwm_frequency)"
+        )
+
+
+def resolve_config_path(name_or_path: str | Path, kind: str = "manifest") -> Path:
+    """A path as given, or a shipped file by name: ``deployer`` -> ``configs/deployer.toml``."""
+    path = Path(name_or_path)
+    if path.exists():
+        return path
+    shipped = resources.files("vecsim.configs")
+    for candidate in (str(name_or_path), f"{name_or_path}.toml"):
+        entry = shipped.joinpath(candidate)
+        if entry.is_file():
+            return Path(str(entry))
+    names = sorted(p.name.removesuffix(".toml") for p in shipped.iterdir() if p.name.endswith(".toml"))
+    raise ManifestError(f"{kind} {str(name_or_path)!r} is neither a file nor a shipped {kind} {names}")
+
+
+def load_manifest(name_or_path: str | Path) -> Manifest:
+    """Read and validate a manifest TOML file (a path, or the name of a shipped manifest)."""
+    path = resolve_config_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ManifestError(f"{path}: not valid TOML: {err}") from None
+    return parse_manifest(data, source=str(path))

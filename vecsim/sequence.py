@@ -1,0 +1,119 @@
+"""Actuation sequences: a list of constant-command slots, read from and written to JSON.
+
+A sequence file is a JSON list; each slot is an object with (all optional)
+
+    duration       s, a whole number of simulation steps (default: the manifest's slot_duration)
+    thrusters      N duties in [0, 1]          (default: all 0)
+    wheels         M voltages in [-1, 1], times the supply voltage (default: all 0)
+    magnetorquers  3 dipoles in [-1, 1], times the maximum dipole (default: all 0)
+
+normalised exactly as the environment's action space is. A bad slot is a ``SequenceError`` naming
+the slot index and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vecsim.manifest import Manifest, steps_in
+
+
+class SequenceError(ValueError):
+    """A sequence that cannot be applied; the message names the slot and the field."""
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """actions (S, N + M + 3) normalised commands per slot; durations (S,) s."""
+
+    actions: np.ndarray
+    durations: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.durations)
+
+
+def field_ranges(manifest: Manifest) -> dict:
+    """field -> (width, low, high) of the normalised action, in action-vector order."""
+    return {
+        "thrusters": (manifest.n_thrusters, 0.0, 1.0),
+        "wheels": (manifest.n_wheels, -1.0, 1.0),
+        "magnetorquers": (3, -1.0, 1.0),
+    }
+
+
+def parse_sequence(data, manifest: Manifest, source: str = "<sequence>") -> Sequence:
+    """Validate a decoded JSON sequence against ``manifest`` and return it as arrays."""
+    if not isinstance(data, list) or not data:
+        raise SequenceError(f"{source}: a sequence is a non-empty JSON list of slots, got {data!r}")
+    ranges = field_ranges(manifest)
+    dt = manifest.simulation.dt
+    actions, durations = [], []
+    for index, slot in enumerate(data):
+        where = f"{source}: slot {index}"
+        if not isinstance(slot, dict):
+            raise SequenceError(f"{where}: must be an object, got {slot!r}")
+        unknown = sorted(set(slot) - set(ranges) - {"duration"})
+        if unknown:
+            raise SequenceError(
+                f"{where}: unknown field {unknown[0]!r} (fields: duration, {', '.join(ranges)})"
+            )
+        duration = slot.get("duration", manifest.simulation.slot_duration)
+        if (
+            isinstance(duration, bool)
+            or not isinstance(duration, (int, float))
+            or not math.isfinite(duration)
+            or duration <= 0
+        ):
+            raise SequenceError(f"{where}, field 'duration': must be a positive number, got {duration!r}")
+        if steps_in(float(duration), dt) is None:
+            raise SequenceError(
+                f"{where}, field 'duration': {duration} s is not a whole number of {dt} s steps"
+            )
+        row = []
+        for name, (width, low, high) in ranges.items():
+            values = slot.get(name, [0.0] * width)
+            if not isinstance(values, list) or len(values) != width:
+                got = f"{len(values)} values" if isinstance(values, list) else repr(values)
+                raise SequenceError(f"{where}, field {name!r}: expected {width} values, got {got}")
+            for k, value in enumerate(values):
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise SequenceError(f"{where}, field {name!r}[{k}]: not a finite number: {value!r}")
+                if not low <= value <= high:
+                    raise SequenceError(
+                        f"{where}, field {name!r}[{k}]: {value} is outside [{low:g}, {high:g}]"
+                    )
+            row.extend(float(v) for v in values)
+        actions.append(row)
+        durations.append(float(duration))
+    return Sequence(actions=np.array(actions), durations=np.array(durations))
+
+
+def load_sequence(path: str | Path, manifest: Manifest) -> Sequence:
+    """Read a sequence JSON file (see the module docstring)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SequenceError(f"{path}: no such sequence file") from None
+    except json.JSONDecodeError as err:
+        raise SequenceError(f"{path}: not valid JSON: {err}") from None
+    return parse_sequence(data, manifest, source=str(path))
+
+
+def sequence_to_json(sequence: Sequence, manifest: Manifest) -> list[dict]:
+    """The JSON form of ``sequence`` (what ``load_sequence`` reads back)."""
+    ranges = field_ranges(manifest)
+    slots = []
+    for action, duration in zip(sequence.actions, sequence.durations):
+        slot, start = {"duration": float(duration)}, 0
+        for name, (width, _, _) in ranges.items():
+            slot[name] = [float(v) for v in action[start : start + width]]
+            start += width
+        slots.append(slot)
+    return slots

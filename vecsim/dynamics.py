@@ -150,6 +150,8 @@ class Plant:
         dtype, device = inertia.dtype, inertia.device
         wheels, thr, mtq = manifest.wheels, manifest.thrusters, manifest.magnetorquers
         dt = manifest.simulation.dt if dt is None else dt
+        if not 0.0 < dt <= 1.0 / thr.pwm_frequency:
+            raise ValueError(f"dt must be in (0, PWM period {1.0 / thr.pwm_frequency} s], got {dt}")
         axes = torch.as_tensor(wheels.axes, dtype=dtype, device=device)
         spin = wheels.rotor_inertia * (axes.T @ axes)
         return cls(

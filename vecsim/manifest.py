@@ -8,12 +8,12 @@ an unknown key, a missing required key, a value of the wrong type or a non-physi
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from vecsim.massprops import (
     Box,
@@ -249,15 +249,11 @@ def _body(source: str, key: str, table) -> Box | Cylinder | PointMass:
         raise ManifestError(f"{source}: {key} must be a table, got {table!r}")
     shape = table.get("shape")
     if shape not in BODY_SCHEMA:
-        raise ManifestError(
-            f"{source}: {key}.shape must be one of {sorted(BODY_SCHEMA)}, got {shape!r}"
-        )
+        raise ManifestError(f"{source}: {key}.shape must be one of {sorted(BODY_SCHEMA)}, got {shape!r}")
     schema = BODY_SCHEMA[shape]
     unknown = sorted(set(table) - set(schema) - {"shape"})
     if unknown:
-        raise ManifestError(
-            f"{source}: unknown key {key}.{unknown[0]} (a {shape} has {sorted(schema)})"
-        )
+        raise ManifestError(f"{source}: unknown key {key}.{unknown[0]} (a {shape} has {sorted(schema)})")
     values = {}
     for field_name, kind in schema.items():
         if field_name not in table:
@@ -293,8 +289,7 @@ def _configurations(source: str, bus, payloads: dict, table) -> tuple:
         )
     if ("order" in table) == ("configurations" in table):
         raise ManifestError(
-            f"{source}: [deployment] needs exactly one of deployment.order or "
-            "deployment.configurations"
+            f"{source}: [deployment] needs exactly one of deployment.order or deployment.configurations"
         )
     try:
         if "order" in table:
@@ -303,18 +298,12 @@ def _configurations(source: str, bus, payloads: dict, table) -> tuple:
         else:
             entries = table["configurations"]
             if not isinstance(entries, list) or not entries:
-                raise ManifestError(
-                    f"{source}: deployment.configurations must be a non-empty list of tables"
-                )
+                raise ManifestError(f"{source}: deployment.configurations must be a non-empty list of tables")
             configs = []
             for index, entry in enumerate(entries):
                 key = f"deployment.configurations[{index}]"
-                spec = _section(
-                    source, key, entry, {"name": ("str", ""), "aboard": ("strings", REQUIRED)}
-                )
-                configs.append(
-                    configuration(bus, payloads, spec["aboard"], stage=index, name=spec["name"])
-                )
+                spec = _section(source, key, entry, {"name": ("str", ""), "aboard": ("strings", REQUIRED)})
+                configs.append(configuration(bus, payloads, spec["aboard"], stage=index, name=spec["name"]))
     except PhysicsError as err:
         raise ManifestError(f"{source}: {err}") from None
     if len(configs) < 2:
@@ -335,9 +324,7 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
     bus = _body(source, "bus", data["bus"])
     if not isinstance(data["payloads"], dict) or not data["payloads"]:
         raise ManifestError(f"{source}: [payloads] must hold at least one payload table")
-    payloads = {
-        name: _body(source, f"payloads.{name}", table) for name, table in data["payloads"].items()
-    }
+    payloads = {name: _body(source, f"payloads.{name}", table) for name, table in data["payloads"].items()}
     configs = _configurations(source, bus, payloads, data["deployment"])
 
     thr = sections["thrusters"]

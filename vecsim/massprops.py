@@ -13,7 +13,6 @@ handed to the simulator as tensors.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Union
 
 import numpy as np
 
@@ -53,8 +52,7 @@ def check_inertia(name: str, inertia: np.ndarray) -> np.ndarray:
     asym = np.abs(inertia - inertia.T).max()
     if asym > _SYMMETRY_RTOL * scale:
         raise PhysicsError(
-            f"{name}: inertia is not symmetric (largest |I - I^T| = {asym:.3g} kg m^2): "
-            f"{inertia.tolist()!r}"
+            f"{name}: inertia is not symmetric (largest |I - I^T| = {asym:.3g} kg m^2): {inertia.tolist()!r}"
         )
     moments = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
     if moments[0] <= 0.0:
@@ -154,7 +152,7 @@ class PointMass:
         _vector3(self.name, "position", self.position)
 
 
-Body = Union[Box, Cylinder, PointMass]
+Body = Box | Cylinder | PointMass
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,12 @@ def draw_realisation(
     noise, gyro = manifest.noise, manifest.gyro
     specs = (
         ("thruster_scale", manifest.n_thrusters, 1.0, noise.thruster_scale_sigma * actuation_scale),
-        ("wheel_voltage_scale", manifest.n_wheels, 1.0, noise.wheel_voltage_sigma * actuation_scale),
+        (
+            "wheel_voltage_scale",
+            manifest.n_wheels,
+            1.0,
+            noise.wheel_voltage_sigma * actuation_scale,
+        ),
         ("dipole_scale", 3, 1.0, noise.dipole_sigma * actuation_scale),
         ("disturbance_torque", 3, 0.0, noise.disturbance_torque_sigma * actuation_scale),
         ("omega0", 3, 0.0, noise.omega0_sigma),

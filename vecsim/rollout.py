@@ -36,7 +36,12 @@ class Usage(NamedTuple):
 
 def sample(plant: Plant, state: State) -> Samples:
     """The sampled quantities of ``state``, with a time axis of length 1."""
-    values = (body_rates(plant, state), state.quaternion, wheel_speed(plant, state), state.wheel_current)
+    values = (
+        body_rates(plant, state),
+        state.quaternion,
+        wheel_speed(plant, state),
+        state.wheel_current,
+    )
     return Samples(*(v.unsqueeze(-2) for v in values))
 
 
@@ -92,7 +97,9 @@ def run_sequence(
     for index, duration in enumerate(durations):
         n_steps = steps_in(duration, plant.dt)
         if n_steps is None:
-            raise ValueError(f"slot {index}: duration {duration} s is not a whole number of {plant.dt} s steps")
+            raise ValueError(
+                f"slot {index}: duration {duration} s is not a whole number of {plant.dt} s steps"
+            )
         state, samples, usage = run_slot(plant, state, actions[..., index, :], n_steps, sample_every)
         if samples is not None:
             taken.append(samples)

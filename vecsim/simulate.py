@@ -110,13 +110,29 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate one deployer configuration under an actuation sequence and save the "
         "sampled response (npz, optionally a plot).",
     )
-    parser.add_argument("--manifest", required=True, help="manifest TOML file, or a shipped name such as 'deployer'")
-    parser.add_argument("--stage", type=int, required=True, help="configuration index (0 = all payloads aboard)")
+    parser.add_argument(
+        "--manifest", required=True, help="manifest TOML file, or a shipped name such as 'deployer'"
+    )
+    parser.add_argument(
+        "--stage", type=int, required=True, help="configuration index (0 = all payloads aboard)"
+    )
     parser.add_argument("--sequence", required=True, help="actuation sequence JSON (see docs/MODEL.md)")
-    parser.add_argument("--omega0", type=_omega0, default=None, help="initial body rate X,Y,Z rad/s (default: drawn from the manifest's omega0_sigma)")
-    parser.add_argument("--realisations", type=int, default=10, help="noisy simulations of the configuration (default 10)")
+    parser.add_argument(
+        "--omega0",
+        type=_omega0,
+        default=None,
+        help="initial body rate X,Y,Z rad/s (default: drawn from the manifest's omega0_sigma)",
+    )
+    parser.add_argument(
+        "--realisations",
+        type=int,
+        default=10,
+        help="noisy simulations of the configuration (default 10)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of every noise draw (default 0)")
-    parser.add_argument("--no-noise", action="store_true", help="nominal actuators, no disturbance, perfect gyro")
+    parser.add_argument(
+        "--no-noise", action="store_true", help="nominal actuators, no disturbance, perfect gyro"
+    )
     parser.add_argument("--float32", action="store_true", help="simulate in float32 (default float64)")
     parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
     parser.add_argument("--out", required=True, type=Path, help="output npz file")

@@ -1,0 +1,151 @@
+"""Sequence files and the simulation command: documented errors, outputs, round trip."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vecsim.sequence import SequenceError, load_sequence, parse_sequence, sequence_to_json
+from vecsim.simulate import main
+
+SEQUENCE = str(Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json")
+
+
+@pytest.mark.parametrize(
+    "slots, message",
+    [
+        ([], "non-empty JSON list"),
+        (
+            [{"thrusters": [1, 0, 0, 0, 0]}],
+            r"slot 0, field 'thrusters': expected 6 values, got 5 values",
+        ),
+        (
+            [{}, {"wheels": [0, 0, 1.5, 0]}],
+            r"slot 1, field 'wheels'\[2\]: 1.5 is outside \[-1, 1\]",
+        ),
+        (
+            [{"thrusters": [0, 0, 0, 0, 0, -0.1]}],
+            r"slot 0, field 'thrusters'\[5\]: -0.1 is outside \[0, 1\]",
+        ),
+        (
+            [{"magnetorquers": [0, float("nan"), 0]}],
+            r"slot 0, field 'magnetorquers'\[1\]: not a finite number",
+        ),
+        (
+            [{"duration": 5.05}],
+            r"slot 0, field 'duration': 5.05 s is not a whole number of 0.1 s steps",
+        ),
+        ([{"duration": -1}], r"slot 0, field 'duration': must be a positive number"),
+        ([{"thruster": [0] * 6}], r"slot 0: unknown field 'thruster'"),
+        ([{"wheels": "full"}], r"slot 0, field 'wheels': expected 4 values, got 'full'"),
+        (["fire"], r"slot 0: must be an object"),
+    ],
+)
+def test_bad_sequences_name_slot_and_field(deployer, slots, message):
+    with pytest.raises(SequenceError, match=message):
+        parse_sequence(slots, deployer)
+
+
+def test_sequence_round_trip_and_nan_from_a_file(tmp_path, deployer):
+    seq = load_sequence(SEQUENCE, deployer)
+    assert seq.actions.shape == (4, 13) and list(seq.durations) == [5.0] * 4
+    again = parse_sequence(json.loads(json.dumps(sequence_to_json(seq, deployer))), deployer)
+    assert np.array_equal(again.actions, seq.actions)
+    path = tmp_path / "nan.json"
+    path.write_text('[{"thrusters": [NaN, 0, 0, 0, 0, 0]}]')
+    with pytest.raises(SequenceError, match=r"nan.json: slot 0, field 'thrusters'\[0\]"):
+        load_sequence(path, deployer)
+
+
+def test_simulate_command_writes_the_documented_npz(tmp_path, capsys):
+    out, png = tmp_path / "run.npz", tmp_path / "run.png"
+    args = [
+        "--manifest",
+        "deployer",
+        "--stage",
+        "1",
+        "--sequence",
+        SEQUENCE,
+        "--realisations",
+        "3",
+        "--seed",
+        "4",
+    ]
+    assert main(args + ["--out", str(out), "--plot", str(png)]) == 0
+    assert "P1 deployed, P2 aboard" in capsys.readouterr().out
+    data = np.load(out)
+    assert data["t"].shape == (201,) and data["t"][-1] == pytest.approx(20.0)
+    for key, shape in [
+        ("omega_measured", (3, 201, 3)),
+        ("omega_true", (3, 201, 3)),
+        ("quaternion", (3, 201, 4)),
+        ("wheel_speed", (3, 201, 4)),
+        ("wheel_current", (3, 201, 4)),
+        ("inertia", (3, 3)),
+        ("com", (3,)),
+    ]:
+        assert data[key].shape == shape, key
+    assert png.stat().st_size > 10_000
+    # --omega0 and --no-noise: a nominal run from the given rate
+    assert main(args + ["--out", str(out), "--no-noise", "--omega0", "0.001,0,0"]) == 0
+    data = np.load(out)
+    np.testing.assert_allclose(data["omega_true"][:, 0], [[0.001, 0.0, 0.0]] * 3, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (
+            ["--manifest", "nowhere.toml", "--stage", "0", "--sequence", SEQUENCE],
+            "neither a file nor a shipped manifest",
+        ),
+        (
+            ["--manifest", "deployer", "--stage", "5", "--sequence", SEQUENCE],
+            "stage 5 does not exist",
+        ),
+        (
+            ["--manifest", "deployer", "--stage", "0", "--sequence", "missing.json"],
+            "no such sequence file",
+        ),
+        (
+            [
+                "--manifest",
+                "deployer",
+                "--stage",
+                "0",
+                "--sequence",
+                SEQUENCE,
+                "--realisations",
+                "0",
+            ],
+            "--realisations must be >= 1",
+        ),
+    ],
+)
+def test_simulate_command_errors(tmp_path, capsys, extra, message):
+    assert main(extra + ["--out", str(tmp_path / "x.npz")]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_simulate_help_and_bad_omega0(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    assert "--realisations" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(
+            [
+                "--manifest",
+                "deployer",
+                "--stage",
+                "0",
+                "--sequence",
+                SEQUENCE,
+                "--out",
+                "x.npz",
+                "--omega0",
+                "1,2",
+            ]
+        )
+    assert "--omega0 must be 3 finite numbers" in capsys.readouterr().err

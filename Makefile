@@ -18,10 +18,15 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $@
 
+# Until PPO training lands (issue 5), `make train` simulates the reference deployer: every
+# configuration under the four-slot thruster sequence, 10 noisy realisations each.
 train: $(VENV)/.installed
-	$(PY) -m vecsim.simulate --manifest configs/deployer.toml --stage 0 \
-		--sequence configs/sequences/thrusters4.json --realisations 10 --seed 0 \
-		--out runs/default/stage0.npz --plot runs/default/stage0.png
+	@echo "make train: PPO training is not built yet; simulating the reference deployer instead"
+	@for stage in 0 1 2; do \
+		$(PY) -m vecsim.simulate --manifest deployer --stage $$stage \
+			--sequence configs/sequences/thrusters4.json --realisations 10 --seed $$stage \
+			--out runs/default/stage$$stage.npz --plot runs/default/stage$$stage.png || exit 1; \
+	done
 
 test: $(VENV)/.installed
 	$(PY) -m ruff check .

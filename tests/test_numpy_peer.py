@@ -1,0 +1,44 @@
+"""The numpy peer (eval.numpy_sim) integrates the same model: it matches vecsim to round-off."""
+
+import numpy as np
+import torch
+
+from eval.numpy_sim import NumpySpacecraft
+from vecsim.dynamics import Plant, initial_state, wheel_speed
+from vecsim.noise import draw_realisation
+from vecsim.rollout import run_slot
+
+
+def test_numpy_peer_matches_torch_simulator(deployer):
+    g = torch.Generator().manual_seed(9)
+    realisation = draw_realisation(deployer, (3,), g)
+    inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in deployer.configurations])
+    plant = Plant.build(deployer, inertia, realisation)
+    state = initial_state(plant, realisation.omega0)
+    actions = np.array(
+        [
+            [0, 0.8, 0, 0, 0, 0.3, 1, -0.4, 0, 0.7, 1, 0, -1],
+            [0.45, 0, 0, 0, 1, 0, 0, 0, -1, 0, 0, 1, 0],
+        ]
+    )
+    torch_rates = []
+    for action in actions:
+        state, samples, _ = run_slot(plant, state, torch.as_tensor(action), 50, 1)
+        torch_rates.append(samples.omega)
+    torch_rates = torch.cat(torch_rates, dim=-2).numpy()
+    for b in range(3):
+        r = realisation[b]
+        craft = NumpySpacecraft(
+            deployer,
+            inertia[b].numpy(),
+            r.thruster_scale.numpy(),
+            r.wheel_voltage_scale.numpy(),
+            r.dipole_scale.numpy(),
+            r.disturbance_torque.numpy(),
+        )
+        craft.reset(r.omega0.numpy())
+        rates = np.concatenate([craft.run_slot(a, 50) for a in actions])
+        assert np.abs(rates - torch_rates[b]).max() < 1e-9 * np.abs(torch_rates[b]).max()
+        speed = wheel_speed(plant, state)[b].numpy()
+        assert np.abs(speed).min() > 1.0  # the wheels were driven
+        assert np.abs(craft.wheel_speed() - speed).max() < 1e-9 * np.abs(speed).max()

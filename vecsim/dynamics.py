@@ -54,10 +54,7 @@ def matvec(matrix: torch.Tensor, vector: torch.Tensor) -> torch.Tensor:
 
 def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """a x b over the last axis; shapes broadcast, e.g. (*S, 3) x (3,)."""
-    a, b = torch.broadcast_tensors(a, b)
-    ax, ay, az = a.unbind(-1)
-    bx, by, bz = b.unbind(-1)
-    return torch.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), dim=-1)
+    return torch.linalg.cross(*torch.broadcast_tensors(a, b), dim=-1)
 
 
 def quat_multiply(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
@@ -73,6 +70,12 @@ def quat_multiply(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         ),
         dim=-1,
     )
+
+
+def quat_times_vector(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """q (x) (0, v) for q (*S, 4) and a vector v (*S, 3): (-q_v . v, q_w v + q_v x v)."""
+    w, u = q[..., :1], q[..., 1:]
+    return torch.cat((-(u * v).sum(-1, keepdim=True), w * v + cross(u, v)), dim=-1)
 
 
 def rotate_to_body(q: torch.Tensor, v_inertial: torch.Tensor) -> torch.Tensor:
@@ -251,7 +254,7 @@ def attitude_derivative(
     if dipole is not None:
         torque = torque + magnetorquer_torque(dipole, rotate_to_body(quaternion, field_inertial))
     d_momentum = torque - cross(omega, momentum)
-    d_quaternion = 0.5 * quat_multiply(quaternion, torch.cat((torch.zeros_like(omega[..., :1]), omega), -1))
+    d_quaternion = 0.5 * quat_times_vector(quaternion, omega)
     return d_momentum, d_quaternion
 
 

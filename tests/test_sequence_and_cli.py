@@ -10,6 +10,7 @@ from vecsim.sequence import SequenceError, load_sequence, parse_sequence, sequen
 from vecsim.simulate import main
 
 SEQUENCE = str(Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json")
+STAGE0 = ["--manifest", "deployer", "--stage", "0", "--sequence", SEQUENCE]
 
 
 @pytest.mark.parametrize(
@@ -108,19 +109,7 @@ def test_simulate_command_writes_the_documented_npz(tmp_path, capsys):
             ["--manifest", "deployer", "--stage", "0", "--sequence", "missing.json"],
             "no such sequence file",
         ),
-        (
-            [
-                "--manifest",
-                "deployer",
-                "--stage",
-                "0",
-                "--sequence",
-                SEQUENCE,
-                "--realisations",
-                "0",
-            ],
-            "--realisations must be >= 1",
-        ),
+        (STAGE0 + ["--realisations", "0"], "--realisations must be >= 1"),
     ],
 )
 def test_simulate_command_errors(tmp_path, capsys, extra, message):
@@ -134,18 +123,5 @@ def test_simulate_help_and_bad_omega0(capsys):
     assert exit_info.value.code == 0
     assert "--realisations" in capsys.readouterr().out
     with pytest.raises(SystemExit):
-        main(
-            [
-                "--manifest",
-                "deployer",
-                "--stage",
-                "0",
-                "--sequence",
-                SEQUENCE,
-                "--out",
-                "x.npz",
-                "--omega0",
-                "1,2",
-            ]
-        )
+        main(STAGE0 + ["--out", "x.npz", "--omega0", "1,2"])
     assert "--omega0 must be 3 finite numbers" in capsys.readouterr().err

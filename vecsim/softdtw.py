@@ -1,0 +1,220 @@
+"""Soft-DTW (Cuturi and Blondel, ICML 2017) in torch, batched over many pairs of series.
+
+Value of a pair x (T1, d), y (T2, d) with squared Euclidean frame cost ``D[i, j] = |x_i - y_j|^2``
+(no 1/2, as tslearn) and smoothing ``gamma > 0``:
+
+    R[0, 0] = 0,  R[i, 0] = R[0, j] = +inf
+    R[i, j] = D[i, j] + softmin_gamma(R[i-1, j-1], R[i-1, j], R[i, j-1])
+    softmin_gamma(a, b, c) = -gamma log(exp(-a/gamma) + exp(-b/gamma) + exp(-c/gamma))
+    soft_dtw(x, y) = R[T1, T2]
+
+How it is computed. Cells on one anti-diagonal ``s = i + j`` depend only on the two diagonals
+before it, so a whole diagonal of every pair in the batch is one vector operation. The recursion
+is stored diagonal-major, ``Rd[s, i, b] = R[i, s - i]`` for pair b, so each diagonal reads
+contiguous slices of the previous two; on diagonal s only the valid rows
+``max(1, s - T2) <= i <= min(T1, s - 1)`` are touched. Everything runs on ``R / gamma``, which makes
+the softmin a plain log-sum-exp. The gradient is the expected-alignment recursion of the paper
+(their Algorithm 2), run over the same diagonals backwards in a custom ``autograd.Function``; it
+never builds an autograd graph over the recursion.
+
+Shapes: x (B, T1, d), y (B, T2, d); values (B,). float32 and float64, CPU and CUDA.
+"""
+
+from __future__ import annotations
+
+import torch
+
+# Rows of x handled per diagonal are contiguous slices; "big" stands for +inf at the borders.
+# It is finite so that 0 * big never makes a NaN, and small enough that sums along a path of
+# length T1 + T2 cannot overflow.
+
+
+def _big(dtype: torch.dtype, t1: int, t2: int) -> float:
+    return torch.finfo(dtype).max / (8.0 * (t1 + t2 + 2))
+
+
+def _check_pair(x: torch.Tensor, y: torch.Tensor, gamma: float) -> None:
+    if x.ndim != 3 or y.ndim != 3:
+        raise ValueError(f"x and y must have shape (B, T, d), got {tuple(x.shape)} and {tuple(y.shape)}")
+    if x.shape[0] != y.shape[0] or x.shape[2] != y.shape[2]:
+        raise ValueError(
+            f"x {tuple(x.shape)} and y {tuple(y.shape)} must agree on the batch and feature sizes"
+        )
+    if x.shape[1] == 0 or y.shape[1] == 0:
+        raise ValueError(f"series must not be empty, got lengths {x.shape[1]} and {y.shape[1]}")
+    if not gamma > 0:
+        raise ValueError(f"gamma must be > 0, got {gamma!r}")
+
+
+def _rows(s: int, t1: int, t2: int) -> tuple[int, int]:
+    """First and last row i of the valid cells on anti-diagonal s (1-based cells)."""
+    return max(1, s - t2), min(t1, s - 1)
+
+
+def _diagonal_cost(xt, yr, s, lo, hi, t2, inv_gamma):
+    """Scaled costs D[i, s - i] / gamma (rows lo..hi, B) and differences x_i - y_j (rows, d, B).
+
+    xt: (T1, d, B) x in row-major time order; yr: (T2, d, B) y reversed in time, so that the
+    y frames of one diagonal are a contiguous slice.
+    """
+    first = t2 - (s - lo)  # reversed index of y_(s - lo), 0-based
+    diff = xt[lo - 1 : hi] - yr[first : first + hi - lo + 1]
+    return diff.square().sum(1) * inv_gamma, diff
+
+
+def _forward(xt, yr, gamma, keep):
+    """Run the recursion; return R[T1, T2] / gamma (B,) and, if keep, all diagonals (K, T1 + 1, B)."""
+    t1, t2, batch = xt.shape[0], yr.shape[0], xt.shape[2]
+    inv_gamma = 1.0 / gamma
+    big = _big(xt.dtype, t1, t2)
+    n_diag = t1 + t2 + 1
+    like = dict(dtype=xt.dtype, device=xt.device)
+    if keep:
+        rd = torch.full((n_diag, t1 + 1, batch), big, **like)
+        rd[0, 0] = 0.0
+        diag = rd.__getitem__
+    else:
+        ring = torch.full((3, t1 + 1, batch), big, **like)
+        ring[0, 0] = 0.0
+
+        def diag(s):
+            return ring[s % 3]
+
+    for s in range(2, n_diag):
+        lo, hi = _rows(s, t1, t2)
+        cost, _ = _diagonal_cost(xt, yr, s, lo, hi, t2, inv_gamma)
+        a = diag(s - 2)[lo - 1 : hi]  # R[i-1, j-1]
+        b = diag(s - 1)[lo - 1 : hi]  # R[i-1, j]
+        c = diag(s - 1)[lo : hi + 1]  # R[i, j-1]
+        m = torch.minimum(torch.minimum(a, b), c)
+        total = (m - a).exp_() + (m - b).exp_() + (m - c).exp_()
+        out = diag(s)
+        if not keep:
+            out.fill_(big)  # the ring slot still holds diagonal s - 3
+        out[lo : hi + 1] = cost + m - total.log_()
+    final = diag(n_diag - 1)[t1]
+    return final, (rd if keep else None)
+
+
+def _backward(xt, yr, rd, gamma):
+    """Expected alignment E, accumulated straight into dR/dx (T1, d, B) and dR/dy reversed."""
+    t1, t2, batch = xt.shape[0], yr.shape[0], xt.shape[2]
+    inv_gamma = 1.0 / gamma
+    n_diag = t1 + t2 + 1
+    like = dict(dtype=xt.dtype, device=xt.device)
+    grad_x = torch.zeros_like(xt)
+    grad_yr = torch.zeros_like(yr)
+    # E and S = R - D (the softmin part) on the two diagonals after the current one
+    e_next = [torch.zeros(t1 + 2, batch, **like) for _ in range(2)]
+    s_next = [torch.zeros(t1 + 2, batch, **like) for _ in range(2)]
+    for s in range(n_diag - 1, 1, -1):
+        lo, hi = _rows(s, t1, t2)
+        cost, diff = _diagonal_cost(xt, yr, s, lo, hi, t2, inv_gamma)
+        r = rd[s, lo : hi + 1]
+        e1, e2 = e_next[(s + 1) % 2], e_next[s % 2]  # diagonals s + 1 and s + 2
+        s1, s2 = s_next[(s + 1) % 2], s_next[s % 2]
+        if s == n_diag - 1:
+            e = torch.ones(1, batch, **like)
+        else:
+            # successors of (i, j): (i+1, j) and (i, j+1) on s + 1, (i+1, j+1) on s + 2.
+            # Each weight is exp(S[succ] - R[i, j]) <= 1; clamping keeps unused slots at 0.
+            down = e1[lo + 1 : hi + 2] * (s1[lo + 1 : hi + 2] - r).clamp_max_(0.0).exp_()
+            right = e1[lo : hi + 1] * (s1[lo : hi + 1] - r).clamp_max_(0.0).exp_()
+            diagonal = e2[lo + 1 : hi + 2] * (s2[lo + 1 : hi + 2] - r).clamp_max_(0.0).exp_()
+            e = down + right + diagonal
+        # this diagonal becomes "s + 1" for the next one; "s + 2" is overwritten in place
+        target_e, target_s = e_next[s % 2], s_next[s % 2]
+        target_e.zero_()
+        target_e[lo : hi + 1] = e
+        target_s.zero_()
+        target_s[lo : hi + 1] = r - cost
+        contribution = (2.0 * e).unsqueeze(1) * diff  # (rows, d, B)
+        grad_x[lo - 1 : hi] += contribution
+        first = t2 - (s - lo)
+        grad_yr[first : first + hi - lo + 1] -= contribution
+    return grad_x, grad_yr
+
+
+def _layout(x: torch.Tensor, y: torch.Tensor):
+    """x (B, T1, d) -> (T1, d, B); y (B, T2, d) -> reversed (T2, d, B); both contiguous."""
+    return x.permute(1, 2, 0).contiguous(), y.flip(1).permute(1, 2, 0).contiguous()
+
+
+class _SoftDTW(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, y, gamma):
+        swap = x.shape[1] > y.shape[1]  # the shorter series indexes the rows: fewer, wider diagonals
+        if swap:
+            x, y = y, x
+        xt, yr = _layout(x, y)
+        keep = any(ctx.needs_input_grad[:2])
+        value, rd = _forward(xt, yr, gamma, keep)
+        if keep:
+            ctx.save_for_backward(xt, yr, rd)
+        ctx.gamma, ctx.swap = gamma, swap
+        return value * gamma
+
+    @staticmethod
+    def backward(ctx, grad_output):
+        xt, yr, rd = ctx.saved_tensors
+        grad_xt, grad_yr = _backward(xt, yr, rd, ctx.gamma)
+        scale = grad_output[None, None, :]
+        grad_x = (grad_xt * scale).permute(2, 0, 1)
+        grad_y = (grad_yr * scale).flip(0).permute(2, 0, 1)
+        if ctx.swap:
+            grad_x, grad_y = grad_y, grad_x
+        return grad_x, grad_y, None
+
+
+def soft_dtw(x: torch.Tensor, y: torch.Tensor, gamma: float = 1.0) -> torch.Tensor:
+    """Soft-DTW values (B,) of the pairs x (B, T1, d), y (B, T2, d); differentiable in x and y.
+
+    Equals ``tslearn.metrics.soft_dtw(x[b], y[b], gamma)`` for each b. Lower ``gamma`` is closer to
+    DTW; the value can be negative (soft-min of many paths).
+    """
+    x, y = torch.as_tensor(x), torch.as_tensor(y)
+    _check_pair(x, y, gamma)
+    return _SoftDTW.apply(x, y, float(gamma))
+
+
+def cdist_soft_dtw(
+    X: torch.Tensor, Y: torch.Tensor | None = None, gamma: float = 1.0, chunk: int = 4096
+) -> torch.Tensor:
+    """Soft-DTW between every series of X (n, T1, d) and of Y (m, T2, d) (Y = X if None): (n, m).
+
+    With leading problem axes, X (*P, n, T1, d) and Y (*P, m, T2, d) give (*P, n, m), each problem
+    on its own. Pairs are solved ``chunk`` at a time in one batched recursion.
+    """
+    X = torch.as_tensor(X)
+    Y = X if Y is None else torch.as_tensor(Y)
+    if X.ndim < 3 or Y.ndim != X.ndim or X.shape[:-3] != Y.shape[:-3]:
+        raise ValueError(
+            f"X and Y must have shapes (*P, n, T, d) with the same *P, got {tuple(X.shape)} "
+            f"and {tuple(Y.shape)}"
+        )
+    lead, n, m = X.shape[:-3], X.shape[-3], Y.shape[-3]
+    xs = X.unsqueeze(-3).expand(*lead, n, m, *X.shape[-2:]).reshape(-1, *X.shape[-2:])
+    ys = Y.unsqueeze(-4).expand(*lead, n, m, *Y.shape[-2:]).reshape(-1, *Y.shape[-2:])
+    values = [soft_dtw(xs[k : k + chunk], ys[k : k + chunk], gamma) for k in range(0, len(xs), chunk)]
+    return torch.cat(values).reshape(*lead, n, m)
+
+
+def cdist_soft_dtw_normalized(
+    X: torch.Tensor, Y: torch.Tensor | None = None, gamma: float = 1.0, chunk: int = 4096
+) -> torch.Tensor:
+    """The soft-DTW divergence ``sdtw(x, y) - (sdtw(x, x) + sdtw(y, y)) / 2`` for every pair: (*P, n, m).
+
+    Equals ``tslearn.metrics.cdist_soft_dtw_normalized``; zero on the diagonal when Y is None.
+    """
+    X = torch.as_tensor(X)
+    same = Y is None
+    Y = X if same else torch.as_tensor(Y)
+    cross = cdist_soft_dtw(X, Y, gamma, chunk)
+    if same:
+        self_x = torch.diagonal(cross, dim1=-2, dim2=-1)
+        self_y = self_x
+    else:
+        self_x = soft_dtw(X.reshape(-1, *X.shape[-2:]), X.reshape(-1, *X.shape[-2:]), gamma)
+        self_y = soft_dtw(Y.reshape(-1, *Y.shape[-2:]), Y.reshape(-1, *Y.shape[-2:]), gamma)
+        self_x, self_y = self_x.reshape(X.shape[:-2]), self_y.reshape(Y.shape[:-2])
+    return cross - 0.5 * (self_x.unsqueeze(-1) + self_y.unsqueeze(-2))

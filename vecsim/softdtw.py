@@ -17,12 +17,29 @@ the softmin a plain log-sum-exp. The gradient is the expected-alignment recursio
 (their Algorithm 2), run over the same diagonals backwards in a custom ``autograd.Function``; it
 never builds an autograd graph over the recursion.
 
+Two implementations of that one algorithm, same layout, same results to round-off:
+
+* ``"torch"``: each diagonal is a dozen tensor operations. Runs on any device (the CUDA path).
+* ``"kernel"``: the fused CPU form in ``_softdtw_kernel.c`` (built at install, vectorised over pairs
+  with SIMD exp/log), run on ``torch.get_num_threads()`` threads over chunks of pairs. Several times
+  faster on the CPU; used by default there when it was built.
+
 Shapes: x (B, T1, d), y (B, T2, d); values (B,). float32 and float64, CPU and CUDA.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import torch
+
+try:
+    from vecsim import _softdtw_kernel as _kernel
+except ImportError:  # not compiled on this machine: the torch path serves
+    _kernel = None
+
+BACKENDS = ("auto", "torch", "kernel")
+_pool: ThreadPoolExecutor | None = None
 
 # Rows of x handled per diagonal are contiguous slices; "big" stands for +inf at the borders.
 # It is finite so that 0 * big never makes a NaN, and small enough that sums along a path of
@@ -140,45 +157,107 @@ def _layout(x: torch.Tensor, y: torch.Tensor):
     return x.permute(1, 2, 0).contiguous(), y.flip(1).permute(1, 2, 0).contiguous()
 
 
+def _threads(fn, jobs: list) -> list:
+    """Run ``fn(*job)`` for every job; on several threads when there are several jobs."""
+    global _pool
+    if len(jobs) == 1:
+        return [fn(*jobs[0])]
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=max(2, torch.get_num_threads()))
+    return list(_pool.map(lambda job: fn(*job), jobs))
+
+
+def _kernel_forward(xt, yr, gamma, keep):
+    t1, d, nb = xt.shape
+    rd = torch.empty((t1 + yr.shape[0] + 1 if keep else 3, t1 + 1, nb), dtype=xt.dtype)
+    out = torch.empty(nb, dtype=xt.dtype)
+    _kernel.forward(
+        xt.dtype == torch.float64, xt.data_ptr(), yr.data_ptr(), t1, yr.shape[0], d, nb,
+        1.0 / gamma, _big(xt.dtype, t1, yr.shape[0]), rd.data_ptr(), keep, out.data_ptr(),
+    )  # fmt: skip
+    return out, (rd if keep else None)
+
+
+def _kernel_backward(xt, yr, rd, gamma):
+    t1, d, nb = xt.shape
+    grad_x, grad_yr = torch.zeros_like(xt), torch.zeros_like(yr)
+    work = torch.empty((4, t1 + 2, nb), dtype=xt.dtype)
+    _kernel.backward(
+        xt.dtype == torch.float64, xt.data_ptr(), yr.data_ptr(), t1, yr.shape[0], d, nb,
+        1.0 / gamma, rd.data_ptr(), grad_x.data_ptr(), grad_yr.data_ptr(), work.data_ptr(),
+    )  # fmt: skip
+    return grad_x, grad_yr
+
+
+def _resolve_backend(backend: str, x: torch.Tensor) -> str:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    fits = x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64)
+    if backend == "kernel" and (_kernel is None or not fits):
+        why = (
+            "it was not built on this machine"
+            if _kernel is None
+            else f"it runs float32/float64 on the CPU, got {x.dtype} on {x.device}"
+        )
+        raise ValueError(f"backend 'kernel' is unavailable: {why}")
+    if backend == "auto":
+        return "kernel" if _kernel is not None and fits else "torch"
+    return backend
+
+
 class _SoftDTW(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x, y, gamma):
+    def forward(ctx, x, y, gamma, backend):
         swap = x.shape[1] > y.shape[1]  # the shorter series indexes the rows: fewer, wider diagonals
         if swap:
             x, y = y, x
-        xt, yr = _layout(x, y)
         keep = any(ctx.needs_input_grad[:2])
-        value, rd = _forward(xt, yr, gamma, keep)
-        if keep:
-            ctx.save_for_backward(xt, yr, rd)
-        ctx.gamma, ctx.swap = gamma, swap
+        if backend == "kernel":
+            n_chunks = max(1, min(torch.get_num_threads(), x.shape[0] // 64))
+            chunks = [_layout(a, b) for a, b in zip(x.chunk(n_chunks), y.chunk(n_chunks))]
+            results = _threads(lambda xt, yr: _kernel_forward(xt, yr, gamma, keep), chunks)
+            value = torch.cat([r[0] for r in results])
+            saved = [(xt, yr, rd) for (xt, yr), (_, rd) in zip(chunks, results)]
+        else:
+            xt, yr = _layout(x, y)
+            value, rd = _forward(xt, yr, gamma, keep)
+            saved = [(xt, yr, rd)]
+        ctx.saved = saved if keep else None
+        ctx.gamma, ctx.swap, ctx.backend = gamma, swap, backend
         return value * gamma
 
     @staticmethod
     def backward(ctx, grad_output):
-        xt, yr, rd = ctx.saved_tensors
-        grad_xt, grad_yr = _backward(xt, yr, rd, ctx.gamma)
+        step = _kernel_backward if ctx.backend == "kernel" else _backward
+        grads = _threads(lambda xt, yr, rd: step(xt, yr, rd, ctx.gamma), ctx.saved)
+        grad_xt = torch.cat([g[0] for g in grads], dim=-1)
+        grad_yr = torch.cat([g[1] for g in grads], dim=-1)
         scale = grad_output[None, None, :]
         grad_x = (grad_xt * scale).permute(2, 0, 1)
         grad_y = (grad_yr * scale).flip(0).permute(2, 0, 1)
         if ctx.swap:
             grad_x, grad_y = grad_y, grad_x
-        return grad_x, grad_y, None
+        return grad_x, grad_y, None, None
 
 
-def soft_dtw(x: torch.Tensor, y: torch.Tensor, gamma: float = 1.0) -> torch.Tensor:
+def soft_dtw(x: torch.Tensor, y: torch.Tensor, gamma: float = 1.0, backend: str = "auto") -> torch.Tensor:
     """Soft-DTW values (B,) of the pairs x (B, T1, d), y (B, T2, d); differentiable in x and y.
 
     Equals ``tslearn.metrics.soft_dtw(x[b], y[b], gamma)`` for each b. Lower ``gamma`` is closer to
-    DTW; the value can be negative (soft-min of many paths).
+    DTW; the value can be negative (soft-min of many paths). ``backend``: ``"auto"`` (the fused CPU
+    kernel where it applies, else torch operations), ``"torch"`` or ``"kernel"``.
     """
     x, y = torch.as_tensor(x), torch.as_tensor(y)
     _check_pair(x, y, gamma)
-    return _SoftDTW.apply(x, y, float(gamma))
+    return _SoftDTW.apply(x, y, float(gamma), _resolve_backend(backend, x))
 
 
 def cdist_soft_dtw(
-    X: torch.Tensor, Y: torch.Tensor | None = None, gamma: float = 1.0, chunk: int = 4096
+    X: torch.Tensor,
+    Y: torch.Tensor | None = None,
+    gamma: float = 1.0,
+    chunk: int = 16384,
+    backend: str = "auto",
 ) -> torch.Tensor:
     """Soft-DTW between every series of X (n, T1, d) and of Y (m, T2, d) (Y = X if None): (n, m).
 
@@ -195,12 +274,18 @@ def cdist_soft_dtw(
     lead, n, m = X.shape[:-3], X.shape[-3], Y.shape[-3]
     xs = X.unsqueeze(-3).expand(*lead, n, m, *X.shape[-2:]).reshape(-1, *X.shape[-2:])
     ys = Y.unsqueeze(-4).expand(*lead, n, m, *Y.shape[-2:]).reshape(-1, *Y.shape[-2:])
-    values = [soft_dtw(xs[k : k + chunk], ys[k : k + chunk], gamma) for k in range(0, len(xs), chunk)]
+    values = [
+        soft_dtw(xs[k : k + chunk], ys[k : k + chunk], gamma, backend) for k in range(0, len(xs), chunk)
+    ]
     return torch.cat(values).reshape(*lead, n, m)
 
 
 def cdist_soft_dtw_normalized(
-    X: torch.Tensor, Y: torch.Tensor | None = None, gamma: float = 1.0, chunk: int = 4096
+    X: torch.Tensor,
+    Y: torch.Tensor | None = None,
+    gamma: float = 1.0,
+    chunk: int = 16384,
+    backend: str = "auto",
 ) -> torch.Tensor:
     """The soft-DTW divergence ``sdtw(x, y) - (sdtw(x, x) + sdtw(y, y)) / 2`` for every pair: (*P, n, m).
 
@@ -209,12 +294,13 @@ def cdist_soft_dtw_normalized(
     X = torch.as_tensor(X)
     same = Y is None
     Y = X if same else torch.as_tensor(Y)
-    cross = cdist_soft_dtw(X, Y, gamma, chunk)
+    cross = cdist_soft_dtw(X, Y, gamma, chunk, backend)
     if same:
         self_x = torch.diagonal(cross, dim1=-2, dim2=-1)
         self_y = self_x
     else:
-        self_x = soft_dtw(X.reshape(-1, *X.shape[-2:]), X.reshape(-1, *X.shape[-2:]), gamma)
-        self_y = soft_dtw(Y.reshape(-1, *Y.shape[-2:]), Y.reshape(-1, *Y.shape[-2:]), gamma)
+        flat_x, flat_y = X.reshape(-1, *X.shape[-2:]), Y.reshape(-1, *Y.shape[-2:])
+        self_x = soft_dtw(flat_x, flat_x, gamma, backend)
+        self_y = soft_dtw(flat_y, flat_y, gamma, backend)
         self_x, self_y = self_x.reshape(X.shape[:-2]), self_y.reshape(Y.shape[:-2])
     return cross - 0.5 * (self_x.unsqueeze(-1) + self_y.unsqueeze(-2))

@@ -1,0 +1,23 @@
+"""Builds the optional fused CPU soft-DTW kernel; everything else is declared in pyproject.toml.
+
+The kernel is optional: where it cannot be compiled, vecsim.softdtw runs the same recursion as
+torch tensor operations (slower on the CPU, and the path used on CUDA).
+"""
+
+from setuptools import Extension, setup
+
+# -march=native: the kernel is built where it runs (make installs from source on each machine).
+flags = ["-O3", "-march=native", "-ffast-math", "-fopenmp-simd", "-std=c99"]
+
+setup(
+    ext_modules=[
+        Extension(
+            "vecsim._softdtw_kernel",
+            sources=["vecsim/_softdtw_kernel.c"],
+            depends=["vecsim/_softdtw_kernel.h"],
+            extra_compile_args=flags,
+            libraries=["m"],
+            optional=True,
+        )
+    ]
+)

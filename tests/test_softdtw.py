@@ -102,7 +102,10 @@ def test_finite_for_any_gamma_and_scale(backend, dtype):
 
 def test_float32_and_backends_agree():
     g = torch.Generator().manual_seed(5)
-    x, y = torch.randn(200, 40, 3, generator=g, dtype=torch.float64), torch.randn(200, 33, 3, generator=g, dtype=torch.float64)
+    x, y = (
+        torch.randn(200, 40, 3, generator=g, dtype=torch.float64),
+        torch.randn(200, 33, 3, generator=g, dtype=torch.float64),
+    )
     reference = soft_dtw(x, y, 0.1, backend="torch")
     for backend in BACKENDS:
         assert relative(soft_dtw(x, y, 0.1, backend=backend).numpy(), reference.numpy()) < 1e-12

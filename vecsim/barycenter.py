@@ -4,10 +4,10 @@ A barycenter minimises the weighted sum of soft-DTW values to its series,
 ``f(Z) = sum_i w_i soft_dtw(Z, X_i)`` (Cuturi and Blondel 2017, section 4). tslearn hands ``f`` and
 its gradient to scipy's L-BFGS-B with ``tol`` (ftol = gtol = 1e-3), which in practice stops after one
 or two iterations on the relative reduction of ``f``; a different optimiser (a fixed number of Adam
-steps, say) lands on other centers. So each barycenter here is solved by scipy's own L-BFGS-B, on
-its own stopping rule, while the objective evaluations of all of them run as one batched soft-DTW
-call: every optimiser runs in a thread and ``_Lockstep`` gathers their evaluation requests, runs
-them together, and hands each its answer.
+steps, say) lands on other centers. So each barycenter here is solved by scipy's own compiled
+L-BFGS-B routine (``setulb``), driven by reverse communication exactly as
+``scipy.optimize.minimize(method="L-BFGS-B")`` drives it, each on its own stopping rule, while the
+objective evaluations that all of them ask for at one round are one batched soft-DTW call.
 
 Shapes: X (*P, n, T, d) series; weights (*P, n), zero for a series that is not a member;
 init (*P, T, d); result (*P, T, d). One barycenter: X (n, T, d) -> (T, d).
@@ -15,49 +15,63 @@ init (*P, T, d); result (*P, T, d). One barycenter: X (n, T, d) -> (T, d).
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
-import scipy.optimize
 import torch
+from threadpoolctl import threadpool_limits
+
+# scipy's L-BFGS-B kernel, the routine behind scipy.optimize.minimize(method="L-BFGS-B"). Its
+# reverse-communication interface is private, hence the pinned scipy range in pyproject.toml;
+# tests/test_barycenter.py checks this driver against scipy.optimize.minimize itself.
+from scipy.optimize import _lbfgsb
 
 from vecsim.softdtw import soft_dtw
 
 
-class _Lockstep:
-    """Evaluate the objectives of ``n`` optimisers together once all that are still running ask."""
+class _LBFGSB:
+    """One L-BFGS-B minimisation, advanced request by request, as scipy's ``_minimize_lbfgsb``.
 
-    def __init__(self, n: int, evaluate):
-        self._cv = threading.Condition()
-        self._running = n
-        self._waiting: dict[int, np.ndarray] = {}
-        self._answers: dict[int, tuple] = {}
-        self._evaluate = evaluate  # {index: z} -> {index: (f, grad)}
-        self._error: BaseException | None = None
+    Settings are scipy's defaults under ``minimize(..., tol=tol, options={"maxiter": maxiter})``:
+    maxcor 10, ftol = gtol = tol (factr = ftol / eps), maxls 20, maxfun 15000, no bounds.
+    """
 
-    def __call__(self, index: int, z: np.ndarray):
-        with self._cv:
-            self._waiting[index] = z
-            self._run_if_complete()
-            while index not in self._answers:
-                if self._error is not None:
-                    raise RuntimeError("batched barycenter evaluation failed") from self._error
-                self._cv.wait()
-            return self._answers.pop(index)
+    MAXCOR, MAXLS, MAXFUN = 10, 20, 15000
 
-    def finished(self) -> None:
-        with self._cv:
-            self._running -= 1
-            self._run_if_complete()
+    def __init__(self, x0: np.ndarray, maxiter: int, tol: float):
+        n, m = x0.size, self.MAXCOR
+        self.x = np.array(x0, dtype=np.float64).ravel()
+        self.f = np.array(0.0, dtype=np.float64)
+        self.g = np.zeros(n, dtype=np.float64)
+        self._bounds = (np.zeros(n, np.float64), np.zeros(n, np.float64), np.zeros(n, np.int32))
+        self._wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m, np.float64)
+        self._iwa = np.zeros(3 * n, np.int32)
+        self._task, self._ln_task = np.zeros(2, np.int32), np.zeros(2, np.int32)
+        self._lsave, self._isave, self._dsave = np.zeros(4, np.int32), np.zeros(44, np.int32), np.zeros(29)
+        self._factr, self._pgtol, self._maxiter = tol / np.finfo(float).eps, tol, maxiter
+        self.nit, self.nfev = 0, 0
 
-    def _run_if_complete(self) -> None:
-        if self._waiting and len(self._waiting) == self._running:
-            batch, self._waiting = self._waiting, {}
-            try:
-                self._answers.update(self._evaluate(batch))
-            except BaseException as err:  # re-raised in every waiting optimiser
-                self._error = err
-            self._cv.notify_all()
+    def wants_evaluation(self) -> bool:
+        """Run the routine until it asks for f and g at ``self.x`` (True) or has stopped (False)."""
+        low, up, nbd = self._bounds
+        while True:
+            _lbfgsb.setulb(
+                self.MAXCOR, self.x, low, up, nbd, self.f, self.g, self._factr, self._pgtol,
+                self._wa, self._iwa, self._task, self._lsave, self._isave, self._dsave,
+                self.MAXLS, self._ln_task,
+            )  # fmt: skip
+            if self._task[0] == 3:  # evaluate f and g at x
+                return True
+            if self._task[0] != 1:  # converged, or stopped
+                return False
+            self.nit += 1  # a new iteration: scipy's wrapper applies maxiter and maxfun here
+            if self.nit >= self._maxiter:
+                self._task[:] = (5, 504)
+            elif self.nfev > self.MAXFUN:
+                self._task[:] = (5, 502)
+
+    def tell(self, f: float, g: np.ndarray) -> None:
+        self.f = np.array(f, dtype=np.float64)
+        self.g = np.asarray(g, dtype=np.float64)
+        self.nfev += 1
 
 
 def barycenter_objective(
@@ -116,32 +130,15 @@ def softdtw_barycenter(
     m = int(np.prod(lead)) if lead else 1
     Xf, wf = X.reshape(m, n, *X.shape[-2:]), weights.reshape(m, n)
     shape = init.shape[-2:]
-    start = init.reshape(m, -1).numpy()
-
-    def evaluate(batch: dict) -> dict:
-        index = sorted(batch)
-        Z = torch.as_tensor(np.stack([batch[k] for k in index])).reshape(len(index), *shape)
-        f, grad = barycenter_objective(Z, Xf[index], wf[index], gamma, backend)
-        return {k: (float(f[r]), grad[r].reshape(-1).numpy()) for r, k in enumerate(index)}
-
-    lockstep = _Lockstep(m, evaluate)
-    solutions = [None] * m
-
-    def solve(k: int) -> None:
-        try:
-            result = scipy.optimize.minimize(
-                lambda z: lockstep(k, z), start[k], method="L-BFGS-B", jac=True, tol=tol,
-                options=dict(maxiter=max_iter),
-            )  # fmt: skip
-            solutions[k] = result.x
-        finally:
-            lockstep.finished()
-
-    threads = [threading.Thread(target=solve, args=(k,), daemon=True) for k in range(m)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    if any(s is None for s in solutions):
-        raise RuntimeError("a barycenter optimisation failed; see the chained exception above")
-    return torch.as_tensor(np.stack(solutions)).reshape(init.shape)
+    solvers = [_LBFGSB(z, max_iter, tol) for z in init.reshape(m, -1).numpy()]
+    # setulb's tiny BLAS calls on a multi-threaded OpenBLAS fight torch's threads for the cores
+    # (measured: 10x slower on 2 cores); one BLAS thread is what these 3 x T vectors need.
+    with threadpool_limits(limits=1, user_api="blas"):
+        waiting = [k for k, solver in enumerate(solvers) if solver.wants_evaluation()]
+        while waiting:
+            Z = torch.as_tensor(np.stack([solvers[k].x for k in waiting])).reshape(len(waiting), *shape)
+            f, grad = barycenter_objective(Z, Xf[waiting], wf[waiting], gamma, backend)
+            for row, k in enumerate(waiting):
+                solvers[k].tell(float(f[row]), grad[row].reshape(-1).numpy())
+            waiting = [k for k in waiting if solvers[k].wants_evaluation()]
+    return torch.as_tensor(np.stack([solver.x for solver in solvers])).reshape(init.shape)

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from threadpoolctl import threadpool_limits
 
 # scipy's L-BFGS-B kernel, the routine behind scipy.optimize.minimize(method="L-BFGS-B"). Its
 # reverse-communication interface is private, hence the pinned scipy range in pyproject.toml;
 # tests/test_barycenter.py checks this driver against scipy.optimize.minimize itself.
 from scipy.optimize import _lbfgsb
+from threadpoolctl import threadpool_limits
 
 from vecsim.softdtw import soft_dtw
 

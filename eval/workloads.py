@@ -1,0 +1,59 @@
+"""Clustering workloads made by the simulator: the responses the environment's classifier sees.
+
+``simulated_responses`` fires one actuation sequence at every candidate configuration of a
+manifest, ``realisations`` noisy spacecraft each, for ``n_problems`` independent draws, and returns
+the gyro rates resampled to ``sample_hz``, relative to the first sample, in mrad/s (soft-DTW with
+gamma of order 1 needs differences of order 1), with the true configuration of every series.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from vecsim.dynamics import Plant, initial_state
+from vecsim.manifest import Manifest, load_manifest
+from vecsim.noise import draw_realisation, measure_rates
+from vecsim.rollout import gyro_period_steps, run_sequence
+
+# ten full-duty thruster slots: +pitch, +yaw, -pitch, +roll, -yaw, -roll, then again
+WORKLOAD_THRUSTERS = [1, 2, 4, 0, 5, 3, 1, 2, 4, 0]
+
+
+def workload_actions(manifest: Manifest, n_slots: int = 10) -> torch.Tensor:
+    """(n_slots, A) normalised actions: one thruster at full duty per slot."""
+    actions = torch.zeros(n_slots, manifest.n_thrusters + manifest.n_wheels + 3, dtype=torch.float64)
+    for slot in range(n_slots):
+        actions[slot, WORKLOAD_THRUSTERS[slot % len(WORKLOAD_THRUSTERS)] % manifest.n_thrusters] = 1.0
+    return actions
+
+
+def simulated_responses(
+    manifest: Manifest | str = "deployer",
+    n_problems: int = 16,
+    realisations: int = 10,
+    n_slots: int = 10,
+    sample_hz: float = 1.0,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Series X (P, C * R, T, 3) mrad/s and labels (P, C * R) of the configurations.
+
+    T is the number of samples after the first at ``sample_hz``, e.g. 50 for ten 5 s slots at 1 Hz.
+    """
+    manifest = load_manifest(manifest) if isinstance(manifest, str) else manifest
+    configs = manifest.configurations
+    shape = (n_problems, len(configs), realisations)
+    generator = torch.Generator().manual_seed(seed)
+    realisation = draw_realisation(manifest, shape, generator)
+    inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in configs])
+    plant = Plant.build(manifest, inertia[None, :, None].expand(*shape, 3, 3), realisation)
+    durations = [manifest.simulation.slot_duration] * n_slots
+    _, t, samples, _ = run_sequence(
+        plant, initial_state(plant, realisation.omega0), workload_actions(manifest, n_slots), durations,
+        gyro_period_steps(manifest),
+    )  # fmt: skip
+    rates = measure_rates(samples.omega, realisation.gyro_bias, manifest.gyro.noise_sigma, generator)
+    every = round(manifest.gyro.rate_hz / sample_hz)
+    series = (rates[..., every::every, :] - rates[..., :1, :]) * 1e3
+    labels = torch.arange(len(configs))[None, :, None].expand(shape)
+    return series.reshape(n_problems, -1, *series.shape[-2:]).numpy(), labels.reshape(n_problems, -1).numpy()

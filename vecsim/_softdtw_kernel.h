@@ -46,12 +46,16 @@ static void SFX(forward)(const REAL *xt, const REAL *yr, int t1, int t2, int d, 
             const REAL *c = p1 + (int64_t)i * nb;       /* R[i, j-1] */
             REAL *o = cur + (int64_t)i * nb;
             SFX(frame_cost)(xi, yj, d, nb, cost);
+            /* softmin: the smallest of the three contributes exp(0) = 1, so two exponentials
+             * of the middle and the largest suffice */
 #pragma omp simd
             for (int64_t q = 0; q < nb; q++) {
-                REAL m = a[q] < b[q] ? a[q] : b[q];
-                m = m < c[q] ? m : c[q];
-                REAL total = exp(m - a[q]) + exp(m - b[q]) + exp(m - c[q]);
-                o[q] = cost[q] * inv_gamma + m - log(total);
+                REAL lo_ab = a[q] < b[q] ? a[q] : b[q], hi_ab = a[q] < b[q] ? b[q] : a[q];
+                REAL m = lo_ab < c[q] ? lo_ab : c[q];
+                REAL top = hi_ab < c[q] ? c[q] : hi_ab;
+                REAL mid_c = hi_ab < c[q] ? hi_ab : c[q];
+                REAL mid = lo_ab < mid_c ? mid_c : lo_ab;
+                o[q] = cost[q] * inv_gamma + m - log(1 + exp(m - mid) + exp(m - top));
             }
         }
     }

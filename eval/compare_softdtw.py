@@ -1,0 +1,237 @@
+"""Our soft-DTW, barycenters and k-means against tslearn on the same inputs: errors and speed.
+
+    python -m eval.compare_softdtw [--json] [--cases random,env,trace] [--max-iter 10] [--threads 2]
+
+For each case: the largest relative error of our distances (cdist), gradients and barycenter
+objective against tslearn's; the adjusted Rand index between tslearn's k-means labels and ours from
+the same initial centers, and the relative inertia difference; tslearn's k-means time, ours, and
+the speed-up. Cases:
+
+* ``random``: 30 random walks of 100 x 3, k = 3;
+* ``env``: the environment's workload, 16 independent problems of 30 simulated gyro responses
+  (3 configurations x 10 realisations of ``configs/deployer.toml``) of 50 x 3 at 1 Hz, k = 3;
+  tslearn solves the 16 one by one, we solve them in one ``fit_batch``;
+* ``trace``: the UCR Trace data set shipped with tslearn, 100 x 275 x 1, k = 4.
+
+Then the kernels: soft-DTW cells per second, forward and forward plus backward, at 1000 pairs of
+100 x 3, for tslearn's numba kernels (one pair at a time, as tslearn's cdist and barycenter call
+them) and ours. ``--threads`` sets ``torch.set_num_threads``; tslearn runs single-threaded
+(its default ``n_jobs=None``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import torch
+from sklearn.metrics import adjusted_rand_score
+from tslearn.barycenters import softdtw_barycenter as ts_barycenter
+from tslearn.clustering import TimeSeriesKMeans
+from tslearn.metrics import cdist_soft_dtw as ts_cdist
+from tslearn.metrics import soft_dtw as ts_soft_dtw
+from tslearn.metrics import soft_dtw_alignment
+
+from eval.workloads import simulated_responses
+from vecsim import softdtw
+from vecsim.barycenter import barycenter_objective, softdtw_barycenter
+from vecsim.clustering import SoftDTWKMeans
+from vecsim.softdtw import cdist_soft_dtw, soft_dtw
+
+CASES = ("random", "env", "trace")
+
+
+def _timed(fn):
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
+
+
+def _relative(a, b) -> float:
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max() / max(np.abs(np.asarray(b)).max(), 1e-300))
+
+
+def _problems(case: str, rng) -> tuple[np.ndarray, int]:
+    """Series (P, N, T, d) and k of a case."""
+    if case == "random":
+        return (rng.standard_normal((1, 30, 100, 3)).cumsum(2) * 0.3), 3
+    if case == "env":
+        X, _ = simulated_responses("deployer", n_problems=16, realisations=10, n_slots=10, seed=0)
+        return X, 3
+    if case == "trace":
+        from tslearn.datasets import CachedDatasets
+
+        X, _, _, _ = CachedDatasets().load_dataset("Trace")
+        return X[None], 4
+    raise ValueError(f"unknown case {case!r}; cases are {', '.join(CASES)}")
+
+
+def compare_case(case: str, gamma: float, max_iter: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    X, k = _problems(case, rng)
+    n_problems, n = X.shape[:2]
+    first = X[0]
+    # distances and gradients on the first problem (a subset of pairs for the gradients)
+    dist_err = _relative(
+        cdist_soft_dtw(torch.as_tensor(first), None, gamma).numpy(), ts_cdist(first, gamma=gamma)
+    )
+    pairs = rng.choice(n, (8, 2))
+    x = torch.as_tensor(first[pairs[:, 0]]).requires_grad_()
+    soft_dtw(x, torch.as_tensor(first[pairs[:, 1]]), gamma).sum().backward()
+    grad_err = 0.0
+    for row, (i, j) in enumerate(pairs):
+        a, _ = soft_dtw_alignment(first[i], first[j], gamma=gamma)
+        ref = 2 * (a.sum(1)[:, None] * first[i] - a @ first[j])
+        grad_err = max(grad_err, _relative(x.grad[row].numpy(), ref))
+    # barycenter of the first cluster-sized group, same init
+    members = first[: n // k]
+    ours_bar = softdtw_barycenter(members, gamma, init=members[0]).numpy()
+    ts_bar = ts_barycenter(members, gamma=gamma, init=members[0], max_iter=100)
+
+    def objective(z):
+        w = torch.ones(1, len(members), dtype=torch.float64)
+        return barycenter_objective(torch.as_tensor(z)[None], torch.as_tensor(members)[None], w, gamma)[
+            0
+        ].item()
+
+    bar_err = (objective(ours_bar) - objective(ts_bar)) / abs(objective(ts_bar))
+    # k-means from the same initial centers, problem by problem for tslearn, batched for us
+    init = np.stack([X[p, rng.choice(n, k, replace=False)] for p in range(n_problems)])
+    refs, ts_time = _timed(
+        lambda: [
+            TimeSeriesKMeans(
+                k, metric="softdtw", max_iter=max_iter, metric_params={"gamma": gamma}, init=init[p]
+            ).fit(X[p])
+            for p in range(n_problems)
+        ]
+    )
+    ours, our_time = _timed(lambda: SoftDTWKMeans(k, gamma=gamma, max_iter=max_iter, init=init).fit_batch(X))
+    ari = min(adjusted_rand_score(refs[p].labels_, ours.labels_[p]) for p in range(n_problems))
+    inertia = max(abs(ours.inertia_[p] - refs[p].inertia_) / refs[p].inertia_ for p in range(n_problems))
+    return {
+        "case": case,
+        "shape": list(X.shape),
+        "k": k,
+        "gamma": gamma,
+        "max_iter": max_iter,
+        "dist_rel_err": dist_err,
+        "grad_rel_err": grad_err,
+        "barycenter_objective_rel_diff": bar_err,
+        "min_ari": ari,
+        "max_inertia_rel_diff": inertia,
+        "tslearn_s": ts_time,
+        "ours_s": our_time,
+        "speedup": ts_time / our_time,
+    }
+
+
+def kernel_rates(n_pairs: int = 1000, length: int = 100, d: int = 3, gamma: float = 1.0) -> dict:
+    """Cells per second of tslearn's numba kernels (pair by pair) and of ours (one batch)."""
+    rng = np.random.default_rng(0)
+    x, y = rng.standard_normal((n_pairs, length, d)), rng.standard_normal((n_pairs, length, d))
+    cells = n_pairs * length * length
+    ts_soft_dtw(x[0], y[0], gamma=gamma), soft_dtw_alignment(x[0], y[0], gamma=gamma)  # compile
+    sample = max(1, n_pairs // 5)  # tslearn's rate per pair is constant: time a fifth of the pairs
+    _, t_fwd = _timed(lambda: [ts_soft_dtw(x[i], y[i], gamma=gamma) for i in range(sample)])
+    _, t_both = _timed(lambda: [soft_dtw_alignment(x[i], y[i], gamma=gamma) for i in range(sample)])
+    rows = {
+        "pairs": n_pairs,
+        "length": length,
+        "d": d,
+        "tslearn_fwd": sample * length**2 / t_fwd,
+        "tslearn_fwd_bwd": sample * length**2 / t_both,
+    }
+    xt, yt = torch.as_tensor(x), torch.as_tensor(y)
+    backends = ["torch"] + (["kernel"] if softdtw._kernel is not None else [])
+    for backend in backends:
+        soft_dtw(xt[:10], yt[:10], gamma, backend=backend)
+        _, t = _timed(lambda b=backend: soft_dtw(xt, yt, gamma, backend=b))
+        rows[f"ours_{backend}_fwd"] = cells / t
+        xg = xt.clone().requires_grad_()
+        _, t = _timed(lambda b=backend: soft_dtw(xg, yt, gamma, backend=b).sum().backward())
+        rows[f"ours_{backend}_fwd_bwd"] = cells / t
+    return rows
+
+
+def print_table(result: dict) -> None:
+    print(f"soft-DTW against tslearn; torch threads {result['torch_threads']}, tslearn single-threaded")
+    head = f"{'case':<7} {'shape':<16} {'dist err':>9} {'grad err':>9} {'bary obj':>9} {'ARI':>5} {'inertia':>8} {'tslearn s':>10} {'ours s':>8} {'speed-up':>9}"
+    print(head)
+    for r in result["cases"]:
+        shape = "x".join(str(v) for v in r["shape"])
+        print(
+            f"{r['case']:<7} {shape:<16} {r['dist_rel_err']:>9.1e} {r['grad_rel_err']:>9.1e} "
+            f"{r['barycenter_objective_rel_diff']:>9.1e} {r['min_ari']:>5.2f} {r['max_inertia_rel_diff']:>8.1e} "
+            f"{r['tslearn_s']:>10.2f} {r['ours_s']:>8.3f} {r['speedup']:>8.1f}x"
+        )
+    k = result["kernels"]
+    print(f"\nkernel cells/s at {k['pairs']} pairs of {k['length']} x {k['d']}:")
+    print(f"{'':<22} {'forward':>12} {'fwd + bwd':>12}")
+    print(f"{'tslearn (numba)':<22} {k['tslearn_fwd']:>12.3g} {k['tslearn_fwd_bwd']:>12.3g}")
+    for name in ("torch", "kernel"):
+        if f"ours_{name}_fwd" in k:
+            fwd, both = k[f"ours_{name}_fwd"], k[f"ours_{name}_fwd_bwd"]
+            print(
+                f"{'ours, ' + name:<22} {fwd:>12.3g} {both:>12.3g}   "
+                f"({fwd / k['tslearn_fwd']:.1f}x, {both / k['tslearn_fwd_bwd']:.1f}x tslearn)"
+            )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.compare_softdtw", description=__doc__.split("\n\n")[0]
+    )
+    parser.add_argument(
+        "--cases", default=",".join(CASES), help=f"comma-separated subset of {','.join(CASES)}"
+    )
+    parser.add_argument("--gamma", type=float, default=1.0, help="soft-DTW gamma (default 1.0, tslearn's)")
+    parser.add_argument(
+        "--max-iter", type=int, default=10, help="k-means iterations, both sides (default 10)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the random case and of the initial centers"
+    )
+    parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    parser.add_argument("--no-kernels", action="store_true", help="skip the cells-per-second measurement")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    cases = [c for c in args.cases.split(",") if c]
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        print(f"error: unknown case(s) {unknown}; cases are {', '.join(CASES)}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    result = {
+        "torch_threads": torch.get_num_threads(),
+        "cases": [compare_case(c, args.gamma, args.max_iter, args.seed) for c in cases],
+        "kernels": None if args.no_kernels else kernel_rates(gamma=args.gamma),
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    elif result["kernels"] is not None:
+        print_table(result)
+    else:
+        print_table(
+            {
+                **result,
+                "kernels": {
+                    "pairs": 0,
+                    "length": 0,
+                    "d": 0,
+                    "tslearn_fwd": float("nan"),
+                    "tslearn_fwd_bwd": float("nan"),
+                },
+            }
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

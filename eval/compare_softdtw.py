@@ -128,55 +128,87 @@ def compare_case(case: str, gamma: float, max_iter: int, seed: int) -> dict:
     }
 
 
+def _tslearn_kernels(length: int):
+    """tslearn's numba kernels with no Python wrapper: the value, and value plus alignment."""
+    from tslearn.metrics._masks import _njit_compute_mask
+    from tslearn.metrics._soft_dtw import (
+        _njit_accumulated_matrix,
+        _njit_accumulated_matrix_from_distance_matrix,
+        _njit_soft_dtw_grad,
+    )
+
+    mask = _njit_compute_mask(length, length, 0, None, None)
+
+    def forward(x, y, gamma):
+        return _njit_accumulated_matrix(x, y, mask, gamma)[-1, -1]
+
+    def forward_backward(x, y, gamma):
+        d = ((x[:, None, :] - y[None, :, :]) ** 2).sum(-1)
+        r = _njit_accumulated_matrix_from_distance_matrix(d, mask, gamma)
+        return _njit_soft_dtw_grad(d, r, gamma)
+
+    return forward, forward_backward
+
+
 def kernel_rates(n_pairs: int = 1000, length: int = 100, d: int = 3, gamma: float = 1.0) -> dict:
-    """Cells per second of tslearn's numba kernels (pair by pair) and of ours (one batch)."""
+    """Cells per second of tslearn (public functions, and its bare numba kernels, pair by pair)
+    and of ours (one batch of all pairs)."""
     rng = np.random.default_rng(0)
     x, y = rng.standard_normal((n_pairs, length, d)), rng.standard_normal((n_pairs, length, d))
     cells = n_pairs * length * length
-    ts_soft_dtw(x[0], y[0], gamma=gamma), soft_dtw_alignment(x[0], y[0], gamma=gamma)  # compile
     sample = max(1, n_pairs // 5)  # tslearn's rate per pair is constant: time a fifth of the pairs
-    _, t_fwd = _timed(lambda: [ts_soft_dtw(x[i], y[i], gamma=gamma) for i in range(sample)])
-    _, t_both = _timed(lambda: [soft_dtw_alignment(x[i], y[i], gamma=gamma) for i in range(sample)])
-    rows = {
-        "pairs": n_pairs,
-        "length": length,
-        "d": d,
-        "tslearn_fwd": sample * length**2 / t_fwd,
-        "tslearn_fwd_bwd": sample * length**2 / t_both,
-    }
+    bare_fwd, bare_both = _tslearn_kernels(length)
+    rows = {"pairs": n_pairs, "length": length, "d": d}
+    for name, fn in [
+        ("tslearn_fwd", lambda a, b: ts_soft_dtw(a, b, gamma=gamma)),
+        ("tslearn_fwd_bwd", lambda a, b: soft_dtw_alignment(a, b, gamma=gamma)),
+        ("tslearn_kernel_fwd", lambda a, b: bare_fwd(a, b, gamma)),
+        ("tslearn_kernel_fwd_bwd", lambda a, b: bare_both(a, b, gamma)),
+    ]:
+        fn(x[0], y[0])  # numba compiles on the first call
+        _, t = _timed(lambda f=fn: [f(x[i], y[i]) for i in range(sample)])
+        rows[name] = sample * length**2 / t
     xt, yt = torch.as_tensor(x), torch.as_tensor(y)
-    backends = ["torch"] + (["kernel"] if softdtw._kernel is not None else [])
-    for backend in backends:
+    for backend in ["torch"] + (["kernel"] if softdtw._kernel is not None else []):
         soft_dtw(xt[:10], yt[:10], gamma, backend=backend)
         _, t = _timed(lambda b=backend: soft_dtw(xt, yt, gamma, backend=b))
         rows[f"ours_{backend}_fwd"] = cells / t
         xg = xt.clone().requires_grad_()
-        _, t = _timed(lambda b=backend: soft_dtw(xg, yt, gamma, backend=b).sum().backward())
+        _, t = _timed(lambda b=backend, xg=xg: soft_dtw(xg, yt, gamma, backend=b).sum().backward())
         rows[f"ours_{backend}_fwd_bwd"] = cells / t
     return rows
 
 
 def print_table(result: dict) -> None:
     print(f"soft-DTW against tslearn; torch threads {result['torch_threads']}, tslearn single-threaded")
-    head = f"{'case':<7} {'shape':<16} {'dist err':>9} {'grad err':>9} {'bary obj':>9} {'ARI':>5} {'inertia':>8} {'tslearn s':>10} {'ours s':>8} {'speed-up':>9}"
-    print(head)
+    print(
+        f"{'case':<7} {'shape':<16} {'dist err':>9} {'grad err':>9} {'bary obj':>9} {'ARI':>5} "
+        f"{'inertia':>8} {'tslearn s':>10} {'ours s':>8} {'speed-up':>9}"
+    )
     for r in result["cases"]:
         shape = "x".join(str(v) for v in r["shape"])
         print(
             f"{r['case']:<7} {shape:<16} {r['dist_rel_err']:>9.1e} {r['grad_rel_err']:>9.1e} "
-            f"{r['barycenter_objective_rel_diff']:>9.1e} {r['min_ari']:>5.2f} {r['max_inertia_rel_diff']:>8.1e} "
-            f"{r['tslearn_s']:>10.2f} {r['ours_s']:>8.3f} {r['speedup']:>8.1f}x"
+            f"{r['barycenter_objective_rel_diff']:>9.1e} {r['min_ari']:>5.2f} "
+            f"{r['max_inertia_rel_diff']:>8.1e} {r['tslearn_s']:>10.2f} {r['ours_s']:>8.3f} "
+            f"{r['speedup']:>8.1f}x"
         )
     k = result["kernels"]
+    if k is None:
+        return
     print(f"\nkernel cells/s at {k['pairs']} pairs of {k['length']} x {k['d']}:")
-    print(f"{'':<22} {'forward':>12} {'fwd + bwd':>12}")
-    print(f"{'tslearn (numba)':<22} {k['tslearn_fwd']:>12.3g} {k['tslearn_fwd_bwd']:>12.3g}")
+    print(f"{'':<26} {'forward':>10} {'fwd + bwd':>10}")
+    print(f"{'tslearn, public functions':<26} {k['tslearn_fwd']:>10.3g} {k['tslearn_fwd_bwd']:>10.3g}")
+    print(
+        f"{'tslearn, bare numba kernel':<26} {k['tslearn_kernel_fwd']:>10.3g} "
+        f"{k['tslearn_kernel_fwd_bwd']:>10.3g}"
+    )
     for name in ("torch", "kernel"):
         if f"ours_{name}_fwd" in k:
             fwd, both = k[f"ours_{name}_fwd"], k[f"ours_{name}_fwd_bwd"]
             print(
-                f"{'ours, ' + name:<22} {fwd:>12.3g} {both:>12.3g}   "
-                f"({fwd / k['tslearn_fwd']:.1f}x, {both / k['tslearn_fwd_bwd']:.1f}x tslearn)"
+                f"{'ours, ' + name:<26} {fwd:>10.3g} {both:>10.3g}   ({fwd / k['tslearn_kernel_fwd']:.1f}x, "
+                f"{both / k['tslearn_kernel_fwd_bwd']:.1f}x the bare numba kernel)"
             )
 
 

@@ -1,0 +1,32 @@
+"""The tslearn comparison runs end to end on a small case and reports the documented columns."""
+
+import json
+
+from eval.compare_softdtw import kernel_rates, main
+
+
+def test_compare_random_case(capsys):
+    assert main(["--cases", "random", "--max-iter", "2", "--no-kernels", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["cases"]
+    assert row["case"] == "random" and row["shape"] == [1, 30, 100, 3]
+    assert row["dist_rel_err"] < 1e-10 and row["grad_rel_err"] < 1e-8
+    assert abs(row["barycenter_objective_rel_diff"]) < 1e-6
+    assert row["min_ari"] == 1.0 and row["max_inertia_rel_diff"] < 1e-2
+    assert row["speedup"] == row["tslearn_s"] / row["ours_s"]
+
+
+def test_kernel_rates_columns():
+    rates = kernel_rates(n_pairs=20, length=10, d=2)
+    for key in (
+        "tslearn_fwd",
+        "tslearn_fwd_bwd",
+        "tslearn_kernel_fwd",
+        "tslearn_kernel_fwd_bwd",
+        "ours_torch_fwd",
+    ):
+        assert rates[key] > 0
+
+
+def test_unknown_case_is_refused(capsys):
+    assert main(["--cases", "nope"]) == 2
+    assert "unknown case(s) ['nope']" in capsys.readouterr().err

@@ -7,7 +7,7 @@ torch tensor operations (slower on the CPU, and the path used on CUDA).
 from setuptools import Extension, setup
 
 # -march=native: the kernel is built where it runs (make installs from source on each machine).
-flags = ["-O3", "-march=native", "-ffast-math", "-fopenmp-simd", "-std=c99"]
+flags = ["-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math", "-fopenmp-simd", "-std=c99"]
 
 setup(
     ext_modules=[

@@ -94,7 +94,6 @@ static void SFX(backward)(const REAL *xt, const REAL *yr, int t1, int t2, int d,
             REAL *gx = grad_x + (int64_t)(i - 1) * d * nb;
             REAL *gy = grad_yr + (int64_t)(t2 - (s - i)) * d * nb;
             REAL *out_e = e2 + (int64_t)i * nb, *out_s = s2 + (int64_t)i * nb;
-            SFX(frame_cost)(xi, yj, d, nb, cost);
             if (first) {
                 for (int64_t q = 0; q < nb; q++) out_e[q] = 1;
             } else {
@@ -108,18 +107,22 @@ static void SFX(backward)(const REAL *xt, const REAL *yr, int t1, int t2, int d,
                     out_e[q] = e_down[q] * exp(w1) + e_right[q] * exp(w2) + e_diag[q] * exp(w3);
                 }
             }
-#pragma omp simd
-            for (int64_t q = 0; q < nb; q++) out_s[q] = r[q] - cost[q] * inv_gamma;
+            /* one pass over the features: the frame cost (for S of this cell) and the gradient */
+            for (int64_t q = 0; q < nb; q++) cost[q] = 0;
             for (int k = 0; k < d; k++) {
                 const REAL *xk = xi + k * nb, *yk = yj + k * nb;
                 REAL *gxk = gx + k * nb, *gyk = gy + k * nb;
 #pragma omp simd
                 for (int64_t q = 0; q < nb; q++) {
-                    REAL g = 2 * out_e[q] * (xk[q] - yk[q]);
+                    REAL diff = xk[q] - yk[q];
+                    REAL g = 2 * out_e[q] * diff;
+                    cost[q] += diff * diff;
                     gxk[q] += g;
                     gyk[q] -= g;
                 }
             }
+#pragma omp simd
+            for (int64_t q = 0; q < nb; q++) out_s[q] = r[q] - cost[q] * inv_gamma;
         }
     }
 }

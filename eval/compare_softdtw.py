@@ -152,7 +152,7 @@ def _tslearn_kernels(length: int):
 
 def kernel_rates(n_pairs: int = 1000, length: int = 100, d: int = 3, gamma: float = 1.0) -> dict:
     """Cells per second of tslearn (public functions, and its bare numba kernels, pair by pair)
-    and of ours (one batch of all pairs)."""
+    and of ours (one batch of all pairs); best of 3 runs each."""
     rng = np.random.default_rng(0)
     x, y = rng.standard_normal((n_pairs, length, d)), rng.standard_normal((n_pairs, length, d))
     cells = n_pairs * length * length
@@ -166,15 +166,18 @@ def kernel_rates(n_pairs: int = 1000, length: int = 100, d: int = 3, gamma: floa
         ("tslearn_kernel_fwd_bwd", lambda a, b: bare_both(a, b, gamma)),
     ]:
         fn(x[0], y[0])  # numba compiles on the first call
-        _, t = _timed(lambda f=fn: [f(x[i], y[i]) for i in range(sample)])
+        t = min(_timed(lambda f=fn: [f(x[i], y[i]) for i in range(sample)])[1] for _ in range(3))
         rows[name] = sample * length**2 / t
     xt, yt = torch.as_tensor(x), torch.as_tensor(y)
     for backend in ["torch"] + (["kernel"] if softdtw._kernel is not None else []):
         soft_dtw(xt[:10], yt[:10], gamma, backend=backend)
-        _, t = _timed(lambda b=backend: soft_dtw(xt, yt, gamma, backend=b))
+        t = min(_timed(lambda b=backend: soft_dtw(xt, yt, gamma, backend=b))[1] for _ in range(3))
         rows[f"ours_{backend}_fwd"] = cells / t
         xg = xt.clone().requires_grad_()
-        _, t = _timed(lambda b=backend, xg=xg: soft_dtw(xg, yt, gamma, backend=b).sum().backward())
+        t = min(
+            _timed(lambda b=backend, xg=xg: soft_dtw(xg, yt, gamma, backend=b).sum().backward())[1]
+            for _ in range(3)
+        )
         rows[f"ours_{backend}_fwd_bwd"] = cells / t
     return rows
 

@@ -2,8 +2,10 @@
 
 ``simulated_responses`` fires one actuation sequence at every candidate configuration of a
 manifest, ``realisations`` noisy spacecraft each, for ``n_problems`` independent draws, and returns
-the gyro rates resampled to ``sample_hz``, relative to the first sample, in mrad/s (soft-DTW with
-gamma of order 1 needs differences of order 1), with the true configuration of every series.
+the gyro rates averaged over each period of ``sample_hz`` (a boxcar: it cuts the white noise by the
+square root of the samples averaged, where picking every n-th sample would keep all of it),
+relative to the first averaged sample, in mrad/s (soft-DTW with gamma of order 1 needs differences
+of order 1), with the true configuration of every series.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ def simulated_responses(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Series X (P, C * R, T, 3) mrad/s and labels (P, C * R) of the configurations.
 
-    T is the number of samples after the first at ``sample_hz``, e.g. 50 for ten 5 s slots at 1 Hz.
+    T is the number of periods of ``sample_hz``, e.g. 50 for ten 5 s slots at 1 Hz.
     """
     manifest = load_manifest(manifest) if isinstance(manifest, str) else manifest
     configs = manifest.configurations
@@ -54,6 +56,7 @@ def simulated_responses(
     )  # fmt: skip
     rates = measure_rates(samples.omega, realisation.gyro_bias, manifest.gyro.noise_sigma, generator)
     every = round(manifest.gyro.rate_hz / sample_hz)
-    series = (rates[..., every::every, :] - rates[..., :1, :]) * 1e3
+    averaged = rates[..., 1:, :].unflatten(-2, (-1, every)).mean(-2)  # sample 0 is t = 0
+    series = (averaged - averaged[..., :1, :]) * 1e3
     labels = torch.arange(len(configs))[None, :, None].expand(shape)
     return series.reshape(n_problems, -1, *series.shape[-2:]).numpy(), labels.reshape(n_problems, -1).numpy()

@@ -1,0 +1,255 @@
+"""The deployer environment's core: batched episodes of simulation, clustering and reward.
+
+One environment holds every candidate configuration times ``realisations`` noisy spacecraft, all
+driven by the same actuation. ``E`` environments advance in one tensor program: a step applies each
+environment's action for one slot to its ``C x R`` spacecraft, appends the gyro response, clusters
+the response so far (all environments in one batched soft-DTW k-means) and scores it (paper 2.7):
+
+    r = -a0 C_t - a1 C_GT - a2 C_RW + a3 F1           (paper Eq. 11)
+
+    C_t  = 1 per slot
+    C_GT = thruster on-time at full output in the slot / (N thrusters x slot length)  in [0, 1]
+    C_RW = wheel electrical energy |integral V i dt| in the slot / (M wheels x stall power x slot)
+    F1   = macro F1 of the clusters under their best map to the configurations
+
+averaged over the environment's spacecraft. The response the classifier sees: gyro rates averaged
+over each period of ``sample_hz`` (a boxcar, which cuts white noise by the square root of the
+samples averaged), relative to the first averaged sample (the unknown initial rate cancels), times
+``rate_scale``.
+
+Episode end: ``terminated`` on success (F1 = 1) or on any body-rate component of any spacecraft
+above the rate limit (which also costs ``rate_limit_penalty``), ``truncated`` at the slot limit;
+with ``labelling = "paper"``, the rate limit and the slot limit terminate and success truncates
+(paper 3.1). ``reset(mask)`` restarts only the masked environments, each with fresh noise drawn
+from its own generator, so environments never share random numbers and a seed replays a rollout.
+
+Shapes: E environments, C configurations, R realisations, A = N + M + 3 action components.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from vecsim.clustering import SoftDTWKMeans
+from vecsim.dynamics import Plant, State, initial_state
+from vecsim.manifest import Manifest, ManifestError, steps_in
+from vecsim.noise import Realisation, draw_realisation, measure_rates
+from vecsim.rollout import gyro_period_steps, run_slot
+from vecsim.scenario import Scenario
+from vecsim.scoring import f1_best_permutation
+
+
+class StepResult(NamedTuple):
+    """Per environment (E,): observation (slots taken), reward and its terms, episode flags."""
+
+    observation: torch.Tensor
+    reward: torch.Tensor
+    f1: torch.Tensor
+    thruster_cost: torch.Tensor
+    wheel_cost: torch.Tensor
+    step_cost: torch.Tensor
+    rate_exceeded: torch.Tensor
+    success: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+
+
+def action_bounds(manifest: Manifest) -> tuple[torch.Tensor, torch.Tensor]:
+    """Low and high (A,) of the normalised action: thruster duties [0, 1], wheels and rods [-1, 1]."""
+    n, m = manifest.n_thrusters, manifest.n_wheels
+    low = torch.cat([torch.zeros(n), -torch.ones(m + 3)]).double()
+    return low, torch.ones(n + m + 3, dtype=torch.float64)
+
+
+class DeployerCore:
+    """Batched episodes of ``num_envs`` deployer environments (see the module docstring).
+
+    ``seed`` fixes every draw: environment e uses generators seeded from (seed, e). The simulation
+    runs on ``device`` in float64; clustering runs on the CPU.
+    """
+
+    def __init__(self, manifest: Manifest, scenario: Scenario, num_envs: int, seed: int = 0, device="cpu"):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.manifest, self.scenario, self.num_envs = manifest, scenario, num_envs
+        self.device = torch.device(device)
+        stages = scenario.episode.stages or tuple(range(len(manifest.configurations)))
+        for stage in stages:
+            if not 0 <= stage < len(manifest.configurations):
+                raise ManifestError(
+                    f"{scenario.source}: episode.stages names stage {stage}, but {manifest.source} has "
+                    f"stages 0..{len(manifest.configurations) - 1}"
+                )
+        if len(set(stages)) != len(stages) or len(stages) < 2:
+            raise ValueError(f"episode.stages must name at least 2 distinct stages, got {list(stages)}")
+        self.stages = tuple(stages)
+        self.configurations = [manifest.configurations[s] for s in stages]
+        sim, clf = manifest.simulation, scenario.classifier
+        self.n_configs, self.n_real = len(stages), clf.realisations
+        self.slot_steps = steps_in(sim.slot_duration, sim.dt)
+        self.gyro_every = gyro_period_steps(manifest)
+        gyro_per_slot = self.slot_steps // self.gyro_every
+        average = steps_in(1.0 / clf.sample_hz, 1.0 / manifest.gyro.rate_hz)
+        if average is None or gyro_per_slot % average:
+            raise ValueError(
+                f"classifier.sample_hz {clf.sample_hz} must divide the gyro rate {manifest.gyro.rate_hz} Hz "
+                f"and give whole samples per {sim.slot_duration} s slot"
+            )
+        self.average, self.samples_per_slot = average, gyro_per_slot // average
+        self.max_slots = sim.max_slots
+        self.low, self.high = (b.to(self.device) for b in action_bounds(manifest))
+        shape = (num_envs, self.n_configs, self.n_real)
+        inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in self.configurations])
+        self._inertia = inertia[None, :, None].expand(*shape, 3, 3).to(self.device)
+        self.labels = np.broadcast_to(
+            np.arange(self.n_configs)[:, None], (self.n_configs, self.n_real)
+        ).reshape(-1)
+        wheels = manifest.wheels
+        self._wheel_norm = (
+            manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
+        )
+        self._thruster_norm = manifest.n_thrusters * sim.slot_duration
+        self.seed(seed)
+
+    # ------------------------------------------------------------------ seeding and reset
+    def seed(self, seed: int) -> None:
+        """Re-seed every environment; the next reset of environment e starts its stream anew."""
+        self._seed = int(seed)
+        self._generators = [
+            torch.Generator().manual_seed(self._seed * 100_003 + e) for e in range(self.num_envs)
+        ]
+        self._kmeans_streams = [np.random.RandomState([self._seed, e]) for e in range(self.num_envs)]
+        shape = (self.num_envs, self.n_configs, self.n_real)
+        self.realisation = draw_realisation(self.manifest, shape, None, device=self.device)
+        self.plant = Plant.build(self.manifest, self._inertia, self.realisation)
+        self.state = initial_state(self.plant, torch.zeros(3, dtype=torch.float64))
+        total = self.max_slots * self.samples_per_slot + 1
+        self.response = torch.zeros(*shape, total, 3, dtype=torch.float64)  # averaged, rad/s, CPU
+        self.slot = torch.zeros(self.num_envs, dtype=torch.long)
+        self.needs_reset = torch.ones(self.num_envs, dtype=torch.bool)
+
+    def reset(self, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Start new episodes in the environments of ``mask`` (E,) bool (all when None); returns
+        the observation (E,) of every environment."""
+        mask = (
+            torch.ones(self.num_envs, dtype=torch.bool)
+            if mask is None
+            else torch.as_tensor(mask).reshape(-1).cpu()
+        )
+        envs = torch.nonzero(mask).reshape(-1).tolist()
+        r = self.realisation
+        for e in envs:
+            fresh = draw_realisation(
+                self.manifest, (self.n_configs, self.n_real), self._generators[e], device=self.device
+            )
+            for name in Realisation.__dataclass_fields__:
+                getattr(r, name)[e] = getattr(fresh, name)
+        if envs:
+            index = torch.as_tensor(envs, device=self.device)
+            start = initial_state(self.plant, r.omega0)
+            self.state = State(
+                *(torch.where(self._env_mask(index, s), n, s) for s, n in zip(self.state, start))
+            )
+            self.slot[mask] = 0
+            self.response[mask] = 0.0
+            self.needs_reset[mask] = False
+        return self.observation()
+
+    def _env_mask(self, index: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        mask[index] = True
+        return mask.reshape(-1, *([1] * (like.ndim - 1)))
+
+    def observation(self) -> torch.Tensor:
+        """Slots taken (E,), float32: the agent's whole observation (paper 3.1)."""
+        return self.slot.to(torch.float32)
+
+    # ------------------------------------------------------------------ one slot
+    def step(self, action: torch.Tensor) -> StepResult:
+        """Apply ``action`` (E, A) for one slot in every environment (clipped to the bounds)."""
+        action = torch.as_tensor(action, dtype=torch.float64, device=self.device)
+        if action.shape != (self.num_envs, self.low.numel()):
+            raise ValueError(
+                f"action must have shape ({self.num_envs}, {self.low.numel()}), got {tuple(action.shape)}"
+            )
+        if not torch.isfinite(action).all():
+            raise ValueError("action contains NaN or infinite values")
+        if self.needs_reset.any():
+            raise RuntimeError(
+                f"environments {torch.nonzero(self.needs_reset).reshape(-1).tolist()} ended: reset them first"
+            )
+        action = torch.maximum(torch.minimum(action, self.high), self.low)[:, None, None, :]
+        self.state, samples, usage = run_slot(
+            self.plant, self.state, action, self.slot_steps, self.gyro_every
+        )
+        measured = self._measure(samples.omega)
+        averaged = measured.unflatten(-2, (self.samples_per_slot, self.average)).mean(-2).cpu()
+        first = self.slot * self.samples_per_slot + 1
+        for e in range(self.num_envs):  # environments may be at different slots after partial resets
+            self.response[e, :, :, first[e] : first[e] + self.samples_per_slot] = averaged[e]
+        self.slot += 1
+        f1 = torch.as_tensor(self._classify(), dtype=torch.float64)
+
+        rew = self.scenario.reward
+        thruster_cost = (usage.thruster_on_time.sum(-1).mean((1, 2)) / self._thruster_norm).cpu()
+        wheel_cost = (usage.wheel_energy.abs().sum(-1).mean((1, 2)) / self._wheel_norm).cpu()
+        step_cost = torch.ones(self.num_envs, dtype=torch.float64)
+        rate_exceeded = (samples.omega.abs().amax((1, 2, 3, 4)) > self.manifest.simulation.rate_limit).cpu()
+        success = f1 >= 1.0 - 1e-12
+        reward = -rew.a0 * step_cost - rew.a1 * thruster_cost - rew.a2 * wheel_cost + rew.a3 * f1
+        reward = reward - rew.rate_limit_penalty * rate_exceeded.double()
+        at_limit = self.slot >= self.max_slots
+        if self.scenario.episode.labelling == "paper":
+            terminated, truncated = rate_exceeded | at_limit, success & ~(rate_exceeded | at_limit)
+        else:
+            terminated, truncated = rate_exceeded | success, at_limit & ~(rate_exceeded | success)
+        self.needs_reset |= terminated | truncated
+        return StepResult(
+            self.observation(), reward, f1, thruster_cost, wheel_cost, step_cost,
+            rate_exceeded, success, terminated, truncated,
+        )  # fmt: skip
+
+    def _measure(self, omega: torch.Tensor) -> torch.Tensor:
+        """Gyro samples (E, C, R, n, 3): true rates plus bias plus white noise, each environment
+        from its own generator."""
+        sigma = self.manifest.gyro.noise_sigma
+        bias = self.realisation.gyro_bias
+        return torch.stack(
+            [measure_rates(omega[e], bias[e], sigma, self._generators[e]) for e in range(self.num_envs)]
+        )
+
+    def series(self, e: int | None = None) -> torch.Tensor:
+        """The classifier's input so far: (E, C * R, T, 3), or (C * R, T, 3) for environment e."""
+        envs = range(self.num_envs) if e is None else [e]
+        out = []
+        for k in envs:
+            length = int(self.slot[k]) * self.samples_per_slot
+            x = self.response[k, :, :, 1 : length + 1]
+            x = (x - x[..., :1, :]) * self.scenario.classifier.rate_scale
+            out.append(x.reshape(self.n_configs * self.n_real, length, 3))
+        return out[0] if e is not None else out
+
+    def _classify(self) -> np.ndarray:
+        """F1 (E,) of soft-DTW k-means on each environment's response so far; environments with
+        the same series length are clustered in one batched call."""
+        clf = self.scenario.classifier
+        f1 = np.zeros(self.num_envs)
+        series = self.series()
+        for length in sorted(set(int(s) for s in self.slot)):
+            group = [e for e in range(self.num_envs) if int(self.slot[e]) == length]
+            kmeans = SoftDTWKMeans(
+                n_clusters=self.n_configs,
+                gamma=clf.gamma,
+                max_iter=clf.max_iter,
+                n_init=clf.n_init,
+                max_iter_barycenter=clf.max_iter_barycenter,
+                random_state=[self._kmeans_streams[e] for e in group],
+            ).fit_batch(torch.stack([series[e] for e in group]))
+            scores, _ = f1_best_permutation(
+                kmeans.labels_, np.broadcast_to(self.labels, kmeans.labels_.shape), n_classes=self.n_configs
+            )
+            f1[group] = scores
+        return f1

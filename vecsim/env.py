@@ -1,0 +1,98 @@
+"""``DeployerEnv``: the batched TorchRL environment over ``vecsim.core.DeployerCore``.
+
+Spec (paper 2.7 and 3.1; the physics and the reward are in ``vecsim/core.py``):
+
+* batch size (E,): ``num_envs`` environments, each holding every candidate configuration times
+  ``realisations`` noisy spacecraft;
+* observation (E, 1) float32: the number of slots taken, 0 to ``max_slots`` (the agent never sees
+  the spacecraft's state);
+* action (E, N + M + 3) float32: thruster duties in [0, 1], wheel voltages and magnetorquer dipoles
+  in [-1, 1] (times the supply voltage and the maximum dipole); clipped inside the environment;
+* reward (E, 1) float32: paper Eq. 11; its terms ``f1``, ``thruster_cost``, ``wheel_cost`` and
+  ``step_cost`` (E, 1) ride along with the observation so that they can be logged;
+* done, terminated, truncated (E, 1) bool: see ``vecsim.core``; the scenario's
+  ``episode.labelling`` says which convention a run uses.
+
+Partial resets: ``reset`` with a ``"_reset"`` mask restarts only those environments.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from vecsim.core import DeployerCore, action_bounds
+from vecsim.manifest import Manifest, load_manifest
+from vecsim.scenario import Scenario, load_scenario
+
+TERMS = ("f1", "thruster_cost", "wheel_cost", "step_cost")
+
+
+class DeployerEnv(EnvBase):
+    """Batched deployer environment (module docstring). ``manifest`` and ``scenario``: objects,
+    files or shipped names."""
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        num_envs: int = 16,
+        manifest: Manifest | str = "deployer",
+        scenario: Scenario | str = "speed",
+        seed: int = 0,
+        device="cpu",
+    ):
+        manifest = load_manifest(manifest) if not isinstance(manifest, Manifest) else manifest
+        scenario = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.core = DeployerCore(manifest, scenario, num_envs, seed=seed, device=device)
+        shape = (num_envs, 1)
+        low, high = action_bounds(manifest)
+        n_act = low.numel()
+        self.observation_spec = Composite(
+            observation=Bounded(low=0.0, high=float(self.core.max_slots), shape=shape, dtype=torch.float32),
+            **{term: Unbounded(shape=shape, dtype=torch.float32) for term in TERMS},
+            shape=(num_envs,),
+        )
+        self.action_spec = Bounded(
+            low=low.float().expand(num_envs, n_act), high=high.float().expand(num_envs, n_act),
+            shape=(num_envs, n_act), dtype=torch.float32,
+        )  # fmt: skip
+        self.reward_spec = Unbounded(shape=shape, dtype=torch.float32)
+        flag = Categorical(2, shape=shape, dtype=torch.bool)
+        self.full_done_spec = Composite(
+            done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(num_envs,)
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(-1)
+        obs = self.core.reset(mask)
+        zeros = torch.zeros(self.batch_size + (1,), dtype=torch.float32)
+        flags = torch.zeros(self.batch_size + (1,), dtype=torch.bool)
+        return TensorDict(
+            {"observation": obs[:, None], **{t: zeros.clone() for t in TERMS}, "done": flags,
+             "terminated": flags.clone(), "truncated": flags.clone()},
+            batch_size=self.batch_size, device=self.device,
+        )  # fmt: skip
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        r = self.core.step(tensordict.get("action"))
+        column = dict(dtype=torch.float32, device=self.device)
+        return TensorDict(
+            {
+                "observation": r.observation[:, None].to(**column),
+                "reward": r.reward[:, None].to(**column),
+                **{t: getattr(r, t)[:, None].to(**column) for t in TERMS},
+                "done": (r.terminated | r.truncated)[:, None].to(self.device),
+                "terminated": r.terminated[:, None].to(self.device),
+                "truncated": r.truncated[:, None].to(self.device),
+            },
+            batch_size=self.batch_size, device=self.device,
+        )  # fmt: skip
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.core.seed(0 if seed is None else int(seed))

@@ -1,0 +1,177 @@
+"""Scenarios: reward weights, episode rules, classifier settings and PPO settings (TOML).
+
+Shipped under ``configs/scenarios/``: ``speed``, ``fuel`` and ``fuel-long`` (paper 3.2-3.4). Every key
+is checked: an unknown scenario, section or key, a missing key or a value of the wrong type is a
+``ScenarioError`` naming it. The keys, their units and defaults are in ``docs/MODEL.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, dataclass, fields
+from importlib import resources
+from pathlib import Path
+
+import tomllib
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the scenario and the key."""
+
+
+@dataclass(frozen=True)
+class Reward:
+    """Weights of paper Eq. 11, ``r = -a0 C_t - a1 C_GT - a2 C_RW + a3 F1``, and the penalty paid
+    once on a step that exceeds the rate limit."""
+
+    a0: float
+    a1: float
+    a2: float
+    a3: float
+    rate_limit_penalty: float = 0.0
+
+
+@dataclass(frozen=True)
+class Episode:
+    """``labelling``: "gym" (success and the rate limit terminate, the slot limit truncates) or
+    "paper" (the rate limit and the slot limit terminate, F1 = 1 truncates, paper 3.1).
+    ``stages``: the candidate configurations (indices into the manifest's), all when empty."""
+
+    labelling: str = "gym"
+    stages: tuple = ()
+
+
+@dataclass(frozen=True)
+class Classifier:
+    """Soft-DTW k-means on the response so far: ``gamma``; rates averaged over each period of
+    ``sample_hz`` and multiplied by ``rate_scale``; ``realisations`` noisy spacecraft per
+    configuration; k-means ``max_iter``, ``n_init``, ``max_iter_barycenter``."""
+
+    gamma: float = 1.0
+    sample_hz: float = 1.0
+    rate_scale: float = 1000.0
+    realisations: int = 10
+    max_iter: int = 10
+    n_init: int = 1
+    max_iter_barycenter: int = 100
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """Paper Table 1 under Stable-Baselines3's names, plus the training length in frames."""
+
+    n_steps: int = 2048
+    batch_size: int = 64
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.15
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    n_epochs: int = 10
+    total_frames: int = 20000
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    source: str
+    reward: Reward
+    episode: Episode
+    classifier: Classifier
+    ppo: PPOSettings
+
+
+SECTIONS = {"reward": Reward, "episode": Episode, "classifier": Classifier, "ppo": PPOSettings}
+LABELLINGS = ("gym", "paper")
+
+
+_KINDS = {"float": float, "int": int, "str": str, "tuple": tuple}
+
+
+def _typed(source: str, key: str, value, kind: type):
+    """Check ``value`` against the field's type (float, int, str, tuple of ints)."""
+    if kind is tuple:
+        if not isinstance(value, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        ):
+            raise ScenarioError(f"{source}: {key} must be a list of integers, got {value!r}")
+        return tuple(value)
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise ScenarioError(f"{source}: {key} must be {kind.__name__}, got {value!r}")
+    if kind is float and not math.isfinite(value):
+        raise ScenarioError(f"{source}: {key} must be finite, got {value!r}")
+    return value
+
+
+def _section(source: str, name: str, table, cls):
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{source}: [{name}] must be a table")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ScenarioError(
+            f"{source}: unknown key {name}.{unknown[0]} (known keys of [{name}]: {sorted(known)})"
+        )
+    values = {}
+    for key, field in known.items():
+        if key in table:
+            values[key] = _typed(source, f"{name}.{key}", table[key], _KINDS[field.type])
+        elif field.default is MISSING:  # no default: required (the reward weights)
+            raise ScenarioError(f"{source}: missing required key {name}.{key}")
+    return cls(**values)
+
+
+def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    unknown = sorted(set(data) - set(SECTIONS) - {"name", "description"})
+    if unknown:
+        raise ScenarioError(
+            f"{source}: unknown key {unknown[0]} (known: name, description, {', '.join(SECTIONS)})"
+        )
+    if "reward" not in data:
+        raise ScenarioError(f"{source}: missing required section [reward]")
+    parts = {name: _section(source, name, data.get(name, {}), cls) for name, cls in SECTIONS.items()}
+    if parts["episode"].labelling not in LABELLINGS:
+        raise ScenarioError(
+            f"{source}: episode.labelling must be one of {LABELLINGS}, got {parts['episode'].labelling!r}"
+        )
+    c = parts["classifier"]
+    for key in ("gamma", "sample_hz", "rate_scale"):
+        if not getattr(c, key) > 0:
+            raise ScenarioError(f"{source}: classifier.{key} must be > 0, got {getattr(c, key)!r}")
+    for key in ("realisations", "max_iter", "n_init"):
+        if getattr(c, key) < 1:
+            raise ScenarioError(f"{source}: classifier.{key} must be >= 1, got {getattr(c, key)!r}")
+    return Scenario(
+        name=str(data.get("name", Path(source).stem)),
+        description=str(data.get("description", "")),
+        source=source,
+        **parts,
+    )
+
+
+def scenario_names() -> list[str]:
+    shipped = resources.files("vecsim.configs").joinpath("scenarios")
+    return sorted(p.name.removesuffix(".toml") for p in shipped.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A scenario by shipped name (``speed``, ``fuel``, ``fuel-long``) or from a TOML file."""
+    path = Path(name_or_path)
+    if not path.exists():
+        entry = resources.files("vecsim.configs").joinpath("scenarios", f"{name_or_path}.toml")
+        if not entry.is_file():
+            raise ScenarioError(
+                f"unknown scenario {str(name_or_path)!r}: not a file, and the shipped scenarios are "
+                f"{scenario_names()}"
+            )
+        path = Path(str(entry))
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{path}: not valid TOML: {err}") from None
+    return parse_scenario(data, source=str(path))

@@ -154,11 +154,15 @@ class NumpySpacecraft:
         return opening, voltage * i_sum / dt
 
     def run_slot(self, action, n_steps, sample_every=1):
-        """Hold ``action`` for ``n_steps`` steps; return the body rates sampled (n_samples, 3)."""
+        """Hold ``action`` for ``n_steps`` steps from the start of a slot. Returns the body rates
+        sampled after every ``sample_every``-th step (n_samples, 3), the thruster on-time (N,) s
+        at full output and the wheels' electrical energy (M,) J."""
         action = np.asarray(action, dtype=np.float64)
-        samples = []
+        samples, on_time, energy = [], np.zeros(self.n_thr), np.zeros(self.n_whl)
         for k in range(n_steps):
-            self.step(action, k * self.dt)
+            opening, power = self.step(action, k * self.dt)
+            on_time += opening * self.dt
+            energy += power * self.dt
             if (k + 1) % sample_every == 0:
                 samples.append(self.omega())
-        return np.array(samples)
+        return np.array(samples), on_time, energy

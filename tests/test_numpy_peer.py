@@ -37,7 +37,7 @@ def test_numpy_peer_matches_torch_simulator(deployer):
             r.disturbance_torque.numpy(),
         )
         craft.reset(r.omega0.numpy())
-        rates = np.concatenate([craft.run_slot(a, 50) for a in actions])
+        rates = np.concatenate([craft.run_slot(a, 50)[0] for a in actions])
         assert np.abs(rates - torch_rates[b]).max() < 1e-9 * np.abs(torch_rates[b]).max()
         speed = wheel_speed(plant, state)[b].numpy()
         assert np.abs(speed).min() > 1.0  # the wheels were driven

@@ -181,11 +181,9 @@ class DeployerCore:
             raise RuntimeError(
                 f"environments {torch.nonzero(self.needs_reset).reshape(-1).tolist()} ended: reset them first"
             )
-        action = torch.maximum(torch.minimum(action, self.high), self.low)[:, None, None, :]
-        self.state, samples, usage = run_slot(
-            self.plant, self.state, action, self.slot_steps, self.gyro_every
-        )
-        measured = self._measure(samples.omega)
+        action = torch.maximum(torch.minimum(action, self.high), self.low)
+        omega, on_time, energy = self._simulate_slot(action)
+        measured = self._measure(omega)
         averaged = measured.unflatten(-2, (self.samples_per_slot, self.average)).mean(-2).cpu()
         first = self.slot * self.samples_per_slot + 1
         for e in range(self.num_envs):  # environments may be at different slots after partial resets
@@ -194,10 +192,10 @@ class DeployerCore:
         f1 = torch.as_tensor(self._classify(), dtype=torch.float64)
 
         rew = self.scenario.reward
-        thruster_cost = (usage.thruster_on_time.sum(-1).mean((1, 2)) / self._thruster_norm).cpu()
-        wheel_cost = (usage.wheel_energy.abs().sum(-1).mean((1, 2)) / self._wheel_norm).cpu()
+        thruster_cost = (on_time.sum(-1).mean((1, 2)) / self._thruster_norm).cpu()
+        wheel_cost = (energy.abs().sum(-1).mean((1, 2)) / self._wheel_norm).cpu()
         step_cost = torch.ones(self.num_envs, dtype=torch.float64)
-        rate_exceeded = (samples.omega.abs().amax((1, 2, 3, 4)) > self.manifest.simulation.rate_limit).cpu()
+        rate_exceeded = (omega.abs().amax((1, 2, 3, 4)) > self.manifest.simulation.rate_limit).cpu()
         success = f1 >= 1.0 - 1e-12
         reward = -rew.a0 * step_cost - rew.a1 * thruster_cost - rew.a2 * wheel_cost + rew.a3 * f1
         reward = reward - rew.rate_limit_penalty * rate_exceeded.double()
@@ -211,6 +209,14 @@ class DeployerCore:
             self.observation(), reward, f1, thruster_cost, wheel_cost, step_cost,
             rate_exceeded, success, terminated, truncated,
         )  # fmt: skip
+
+    def _simulate_slot(self, action: torch.Tensor):
+        """Hold ``action`` (E, A) for a slot on every spacecraft. Returns the true rates at the gyro
+        samples (E, C, R, n, 3), thruster on-time (E, C, R, N) s and wheel energy (E, C, R, M) J."""
+        self.state, samples, usage = run_slot(
+            self.plant, self.state, action[:, None, None, :], self.slot_steps, self.gyro_every
+        )
+        return samples.omega, usage.thruster_on_time, usage.wheel_energy
 
     def _measure(self, omega: torch.Tensor) -> torch.Tensor:
         """Gyro samples (E, C, R, n, 3): true rates plus bias plus white noise, each environment
@@ -232,6 +238,11 @@ class DeployerCore:
             out.append(x.reshape(self.n_configs * self.n_real, length, 3))
         return out[0] if e is not None else out
 
+    def _score(self, labels: np.ndarray) -> np.ndarray:
+        """F1 (P,) of cluster labels (P, C * R) against the true configurations."""
+        truth = np.broadcast_to(self.labels, labels.shape)
+        return f1_best_permutation(labels, truth, n_classes=self.n_configs)[0]
+
     def _classify(self) -> np.ndarray:
         """F1 (E,) of soft-DTW k-means on each environment's response so far; environments with
         the same series length are clustered in one batched call."""
@@ -248,8 +259,5 @@ class DeployerCore:
                 max_iter_barycenter=clf.max_iter_barycenter,
                 random_state=[self._kmeans_streams[e] for e in group],
             ).fit_batch(torch.stack([series[e] for e in group]))
-            scores, _ = f1_best_permutation(
-                kmeans.labels_, np.broadcast_to(self.labels, kmeans.labels_.shape), n_classes=self.n_configs
-            )
-            f1[group] = scores
+            f1[group] = self._score(kmeans.labels_)
         return f1

@@ -23,13 +23,14 @@ class DeployerGymEnv(gym.Env):
     files or shipped names."""
 
     metadata = {"render_modes": []}
+    core_class = DeployerCore  # eval.reference_env swaps in the numpy + tslearn core
 
     def __init__(
         self, manifest: Manifest | str = "deployer", scenario: Scenario | str = "speed", seed: int = 0
     ):
         manifest = load_manifest(manifest) if not isinstance(manifest, Manifest) else manifest
         scenario = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
-        self.core = DeployerCore(manifest, scenario, num_envs=1, seed=seed)
+        self.core = self.core_class(manifest, scenario, num_envs=1, seed=seed)
         low, high = action_bounds(manifest)
         self.observation_space = gym.spaces.Box(0.0, float(self.core.max_slots), shape=(1,), dtype=np.float32)
         self.action_space = gym.spaces.Box(low.numpy().astype(np.float32), high.numpy().astype(np.float32))

@@ -1,11 +1,19 @@
 """Benchmarks, each measured against its peer in the same run.
 
     python -m eval.bench sim [--json] [--threads 2] [--batches 1,16,256,4096] [--device cpu]
+    python -m eval.bench env [--json] [--threads 2] [--num-envs 1,16,64,256] [--steps 10]
 
 ``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes,
 and of the plain per-spacecraft numpy RK4 loop of the same model (``eval.numpy_sim``), on the
 reference deployer with every actuator active (thrusters, wheels and magnetorquers), float64,
 at the manifest's step (0.1 s), gyro sampled every step.
+
+``env``: environment steps per second of ``DeployerEnv`` (TorchRL, batched) at several numbers of
+environments and of the paper-style reference environment (``eval.reference_env``: numpy one
+spacecraft at a time, tslearn k-means every step), on the default scenario, uniform random
+actions from a fixed seed, ``--steps`` steps each (10 = one full episode, so every series length
+of an episode is clustered), finished environments reset as a collector would. The time is split
+into simulation, clustering and the rest.
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ import numpy as np
 import torch
 
 from eval.numpy_sim import NumpySpacecraft
+from eval.reference_env import ReferenceDeployerEnv
 from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import load_manifest
 from vecsim.noise import draw_realisation
@@ -125,6 +134,111 @@ def print_sim(result: dict) -> None:
         print(f"{row['batch']:>6} {row['torch_sc_s_per_s']:>14,.0f} {row['speedup_vs_numpy']:>9.1f}")
 
 
+class _Split:
+    """Wall time spent in a core's simulation and clustering, by wrapping the two methods."""
+
+    def __init__(self, core):
+        self.sim = self.cls = 0.0
+        simulate, classify = core._simulate_slot, core._classify
+
+        def timed_simulate(action):
+            start = time.perf_counter()
+            out = simulate(action)
+            self.sim += time.perf_counter() - start
+            return out
+
+        def timed_classify():
+            start = time.perf_counter()
+            out = classify()
+            self.cls += time.perf_counter() - start
+            return out
+
+        core._simulate_slot, core._classify = timed_simulate, timed_classify
+
+
+def _random_actions(low: torch.Tensor, high: torch.Tensor, shape: tuple, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return low + (high - low) * torch.rand(*shape, low.numel(), generator=g, dtype=torch.float64)
+
+
+def bench_deployer_env(num_envs: int, steps: int, scenario: str, seed: int) -> dict:
+    """Environment steps per second of ``DeployerEnv`` with ``num_envs`` environments."""
+
+    from vecsim.env import DeployerEnv
+
+    env = DeployerEnv(num_envs=num_envs, scenario=scenario, seed=seed)
+    split = _Split(env.core)
+    actions = _random_actions(env.core.low, env.core.high, (steps, num_envs), seed).float()
+    td = env.reset()
+    start = time.perf_counter()
+    for k in range(steps):
+        td["action"] = actions[k]
+        out, td = env.step_and_maybe_reset(td)
+    wall = time.perf_counter() - start
+    return _row(f"DeployerEnv x{num_envs}", num_envs * steps, wall, split)
+
+
+def bench_reference_env(steps: int, scenario: str, seed: int) -> dict:
+    """Steps per second of the numpy + tslearn reference environment (one environment)."""
+    env = ReferenceDeployerEnv(scenario=scenario, seed=seed)
+    env.reset(seed=seed)
+    actions = _random_actions(env.core.low, env.core.high, (steps,), seed).numpy()
+    env.step(actions[0])  # compiles tslearn's numba kernels outside the timing
+    env.reset(seed=seed)
+    split = _Split(env.core)
+    start = time.perf_counter()
+    for k in range(steps):
+        _, _, terminated, truncated, _ = env.step(actions[k])
+        if terminated or truncated:
+            env.reset()
+    wall = time.perf_counter() - start
+    return _row("reference (numpy + tslearn)", steps, wall, split)
+
+
+def _row(name: str, env_steps: int, wall: float, split: _Split) -> dict:
+    return {
+        "env": name,
+        "env_steps": env_steps,
+        "wall_s": wall,
+        "steps_per_s": env_steps / wall,
+        "simulation_frac": split.sim / wall,
+        "clustering_frac": split.cls / wall,
+        "other_frac": max(0.0, 1.0 - (split.sim + split.cls) / wall),
+    }
+
+
+def env(args) -> dict:
+    reference = bench_reference_env(args.steps, args.scenario, args.seed)
+    rows = [reference]
+    for n in args.num_envs:
+        row = bench_deployer_env(n, args.steps, args.scenario, args.seed)
+        row["x_reference"] = row["steps_per_s"] / reference["steps_per_s"]
+        rows.append(row)
+    return {
+        "benchmark": "env",
+        "scenario": args.scenario,
+        "steps": args.steps,
+        "torch_threads": torch.get_num_threads(),
+        "rows": rows,
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "torch": torch.__version__,
+    }
+
+
+def print_env(result: dict) -> None:
+    print(
+        f"env benchmark: scenario {result['scenario']}, {result['steps']} steps per run (one episode), "
+        f"random actions, torch threads {result['torch_threads']}"
+    )
+    print(f"{'environment':<28} {'steps/s':>9} {'x ref':>7} {'sim':>6} {'cluster':>8} {'other':>6}")
+    for row in result["rows"]:
+        ratio = f"{row['x_reference']:.1f}" if "x_reference" in row else "1.0"
+        print(
+            f"{row['env']:<28} {row['steps_per_s']:>9.2f} {ratio:>7} {row['simulation_frac']:>6.0%} "
+            f"{row['clustering_frac']:>8.0%} {row['other_frac']:>6.0%}"
+        )
+
+
 def _int_list(text: str) -> list[int]:
     try:
         values = [int(v) for v in text.split(",")]
@@ -147,20 +261,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p = sub.add_parser("env", help="environment steps per second against the reference environment")
+    p.add_argument("--num-envs", type=_int_list, default=[1, 16, 64, 256], help="DeployerEnv batch sizes")
+    p.add_argument("--steps", type=int, default=10, help="steps per run (default 10, one episode)")
+    p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the actions and the environments")
+    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     torch.set_num_threads(args.threads)
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
+    if getattr(args, "device", "cpu").startswith("cuda") and not torch.cuda.is_available():
         print(f"error: --device {args.device}: CUDA is not available", file=sys.stderr)
         return 2
-    result = sim(args)
+    run, show = {"sim": (sim, print_sim), "env": (env, print_env)}[args.benchmark]
+    result = run(args)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print_sim(result)
+        show(result)
     return 0
 
 

@@ -18,15 +18,11 @@ $(VENV)/.installed: pyproject.toml setup.py vecsim/_softdtw_kernel.c vecsim/_sof
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $@
 
-# Until PPO training lands (issue 5), `make train` simulates the reference deployer: every
-# configuration under the four-slot thruster sequence, 10 noisy realisations each.
+# A short default training: speed scenario, 16 environments, 3,200 frames (10 updates of 20 steps
+# per environment), a few minutes on 2 cores; ends with a summary of its best sequence.
 train: $(VENV)/.installed
-	@echo "make train: PPO training is not built yet; simulating the reference deployer instead"
-	@for stage in 0 1 2; do \
-		$(PY) -m vecsim.simulate --manifest deployer --stage $$stage \
-			--sequence configs/sequences/thrusters4.json --realisations 10 --seed $$stage \
-			--out runs/default/stage$$stage.npz --plot runs/default/stage$$stage.png || exit 1; \
-	done
+	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 3200 --n-steps 20 \
+		--seed 0 --out runs/default
 
 test: $(VENV)/.installed
 	$(PY) -m ruff check .

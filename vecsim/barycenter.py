@@ -82,10 +82,11 @@ def barycenter_objective(
     Only pairs with a non-zero weight are computed.
     """
     owner, member = torch.nonzero(weights, as_tuple=True)
-    Z = Z.detach().requires_grad_()
-    values = soft_dtw(Z[owner], X[owner, member], gamma, backend=backend)
-    f = torch.zeros(Z.shape[0], dtype=Z.dtype).index_add(0, owner, weights[owner, member] * values)
-    (grad,) = torch.autograd.grad(f.sum(), Z)
+    with torch.enable_grad():  # also inside a caller's no_grad (a collector stepping the env)
+        Z = Z.detach().requires_grad_()
+        values = soft_dtw(Z[owner], X[owner, member], gamma, backend=backend)
+        f = torch.zeros(Z.shape[0], dtype=Z.dtype).index_add(0, owner, weights[owner, member] * values)
+        (grad,) = torch.autograd.grad(f.sum(), Z)
     return f.detach(), grad
 
 

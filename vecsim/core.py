@@ -181,14 +181,7 @@ class DeployerCore:
             raise RuntimeError(
                 f"environments {torch.nonzero(self.needs_reset).reshape(-1).tolist()} ended: reset them first"
             )
-        action = torch.maximum(torch.minimum(action, self.high), self.low)
-        omega, on_time, energy = self._simulate_slot(action)
-        measured = self._measure(omega)
-        averaged = measured.unflatten(-2, (self.samples_per_slot, self.average)).mean(-2).cpu()
-        first = self.slot * self.samples_per_slot + 1
-        for e in range(self.num_envs):  # environments may be at different slots after partial resets
-            self.response[e, :, :, first[e] : first[e] + self.samples_per_slot] = averaged[e]
-        self.slot += 1
+        omega, on_time, energy = self.advance(action)
         f1 = torch.as_tensor(self._classify(), dtype=torch.float64)
 
         rew = self.scenario.reward
@@ -209,6 +202,21 @@ class DeployerCore:
             self.observation(), reward, f1, thruster_cost, wheel_cost, step_cost,
             rate_exceeded, success, terminated, truncated,
         )  # fmt: skip
+
+    def advance(self, action: torch.Tensor):
+        """Simulate one slot of ``action`` (E, A) (clipped), append the gyro response, count the
+        slot; no clustering. Returns the true rates at the gyro samples (E, C, R, n, 3), thruster
+        on-time (E, C, R, N) s and wheel energy (E, C, R, M) J."""
+        action = torch.as_tensor(action, dtype=torch.float64, device=self.device)
+        action = torch.maximum(torch.minimum(action, self.high), self.low)
+        omega, on_time, energy = self._simulate_slot(action)
+        measured = self._measure(omega)
+        averaged = measured.unflatten(-2, (self.samples_per_slot, self.average)).mean(-2).cpu()
+        first = self.slot * self.samples_per_slot + 1
+        for e in range(self.num_envs):  # environments may be at different slots after partial resets
+            self.response[e, :, :, first[e] : first[e] + self.samples_per_slot] = averaged[e]
+        self.slot += 1
+        return omega, on_time, energy
 
     def _simulate_slot(self, action: torch.Tensor):
         """Hold ``action`` (E, A) for a slot on every spacecraft. Returns the true rates at the gyro

@@ -135,9 +135,16 @@ def resolve_config(args) -> dict:
         if value is not None:
             ppo[name] = value
     total = args.total_frames if args.total_frames is not None else scenario.ppo.total_frames
-    for key, value in [("num-envs", args.num_envs), ("total-frames", total), ("n-steps", ppo["n_steps"]),
-                       ("batch-size", ppo["batch_size"]), ("n-epochs", ppo["n_epochs"]),
-                       ("checkpoint-every", args.checkpoint_every), ("num-collectors", args.num_collectors)]:  # fmt: skip
+    positive = {
+        "num-envs": args.num_envs,
+        "total-frames": total,
+        "n-steps": ppo["n_steps"],
+        "batch-size": ppo["batch_size"],
+        "n-epochs": ppo["n_epochs"],
+        "checkpoint-every": args.checkpoint_every,
+        "num-collectors": args.num_collectors,
+    }
+    for key, value in positive.items():
         if value < 1:
             raise ValueError(f"--{key} must be >= 1, got {value}")
     return {
@@ -202,7 +209,8 @@ def load_checkpoint(path: Path, config: dict) -> dict:
         ) from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(
-            f"{path}: not a checkpoint of this trainer (format {state.get('format') if isinstance(state, dict) else None})"
+            f"{path}: not a checkpoint of this trainer "
+            f"(format {state.get('format') if isinstance(state, dict) else None})"
         )
     saved = json.loads(state["config"])
     if saved != config:

@@ -1,0 +1,268 @@
+"""PPO parts against Stable-Baselines3 and hand computations; learning; kill and resume."""
+
+import dataclasses
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.buffers import RolloutBuffer
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from agents.ppo import (
+    PPOConfig,
+    make_actor,
+    make_advantage,
+    make_buffer,
+    make_critic,
+    make_loss,
+    make_optimizer,
+    ppo_update,
+)
+from agents.train import (
+    CheckpointError,
+    build_parser,
+    load_checkpoint,
+    main,
+    read_metrics,
+    resolve_config,
+    train,
+)
+from vecsim.core import DeployerCore
+from vecsim.env import DeployerEnv
+from vecsim.manifest import load_manifest
+from vecsim.scenario import load_scenario
+
+CFG = PPOConfig()
+
+
+def rollout_with_episode_ends(n_envs=2, steps=7, seed=0):
+    """A hand-made rollout: env 0 is truncated at t=2 and terminated at t=5, env 1 never ends."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randint(0, 10, (n_envs, steps, 1), generator=g).float()
+    next_obs = torch.randint(0, 10, (n_envs, steps, 1), generator=g).float()
+    reward = torch.randn(n_envs, steps, 1, generator=g)
+    terminated = torch.zeros(n_envs, steps, 1, dtype=torch.bool)
+    truncated = torch.zeros(n_envs, steps, 1, dtype=torch.bool)
+    truncated[0, 2], terminated[0, 5] = True, True
+    done = terminated | truncated
+    for t in range(1, steps):  # within an episode the next observation is the next step's observation
+        keep = ~done[:, t - 1, 0]
+        obs[keep, t] = next_obs[keep, t - 1]
+    return TensorDict(
+        {"observation": obs, "next": {"observation": next_obs, "reward": reward, "done": done,
+                                      "terminated": terminated, "truncated": truncated}},
+        batch_size=[n_envs, steps],
+    )  # fmt: skip
+
+
+def test_gae_and_returns_equal_sb3_including_truncation():
+    torch.manual_seed(0)
+    critic = make_critic(1, CFG)
+    td = rollout_with_episode_ends()
+    with torch.no_grad():
+        make_advantage(critic, CFG)(td)
+        values = critic(td.clone())["state_value"][..., 0]
+        next_values = critic(td["next"].clone())["state_value"][..., 0]
+    n_envs, steps = td.shape
+    space = gymnasium.spaces.Box(-1, 1, (1,))
+    sb3 = RolloutBuffer(steps, space, space, gae_lambda=CFG.gae_lambda, gamma=CFG.gamma, n_envs=n_envs)
+    done = td["next", "done"][..., 0]
+    for t in range(steps):
+        reward = td["next", "reward"][:, t, 0].clone()
+        # SB3's collect_rollouts bootstraps a truncated episode by adding gamma V(terminal obs)
+        reward += CFG.gamma * next_values[:, t] * td["next", "truncated"][:, t, 0]
+        start = done[:, t - 1].numpy() if t > 0 else np.zeros(n_envs, dtype=bool)
+        sb3.add(
+            np.zeros((n_envs, 1)),
+            np.zeros((n_envs, 1)),
+            reward.numpy(),
+            start,
+            values[:, t],
+            torch.zeros(n_envs),
+        )
+    sb3.compute_returns_and_advantage(last_values=next_values[:, -1], dones=done[:, -1].numpy())
+    np.testing.assert_allclose(td["advantage"][..., 0].numpy(), sb3.advantages.T, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(td["value_target"][..., 0].numpy(), sb3.returns.T, rtol=1e-5, atol=1e-6)
+
+
+def test_loss_terms_equal_a_hand_computation():
+    torch.manual_seed(1)
+    actor, critic = make_actor(1, 13, CFG), make_critic(1, CFG)
+    loss = make_loss(actor, critic, CFG)
+    n = 32
+    td = TensorDict({"observation": torch.randint(0, 10, (n, 1)).float()}, batch_size=[n])
+    with torch.no_grad():
+        actor(td)  # samples action and its log-prob under the old policy
+    td["advantage"] = torch.randn(n, 1) * 3 + 1
+    td["value_target"] = torch.randn(n, 1)
+    with torch.no_grad():  # move the policy so that ratios leave the clip range
+        for p in actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    terms = loss(td.clone())
+    with torch.no_grad():
+        dist = actor.get_dist(td.clone())
+        ratio = torch.exp(dist.log_prob(td["action"]) - td["action_log_prob"])
+        adv = td["advantage"][:, 0]
+        adv = (adv - adv.mean()) / adv.std()  # per minibatch, as SB3 (it adds 1e-8; TorchRL clamps)
+        objective = -torch.min(ratio * adv, ratio.clamp(1 - CFG.clip_range, 1 + CFG.clip_range) * adv).mean()
+        value = critic(td.clone())["state_value"]
+        critic_loss = CFG.vf_coef * ((td["value_target"] - value) ** 2).mean()
+        entropy = -CFG.ent_coef * dist.entropy().mean()
+    assert ((ratio < 1 - CFG.clip_range) | (ratio > 1 + CFG.clip_range)).any()  # clipping is exercised
+    terms = terms.detach()
+    assert float(terms["loss_objective"]) == pytest.approx(float(objective), rel=1e-5)
+    assert float(terms["loss_critic"]) == pytest.approx(float(critic_loss), rel=1e-5)
+    assert float(terms["loss_entropy"]) == pytest.approx(float(entropy), rel=1e-5)
+
+
+def test_initialisation_matches_sb3():
+    torch.manual_seed(0)
+    actor = make_actor(1, 13, CFG)
+    td = actor(TensorDict({"observation": torch.zeros(5, 1)}, batch_size=[5]))
+    assert torch.allclose(td["scale"], torch.ones(5, 13))  # log-std 0
+    head = [m for m in actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+    assert head.weight.abs().max() < 0.05 and not head.bias.any()  # orthogonal, gain 0.01
+
+
+def test_stored_actions_unclipped_and_applied_actions_clipped():
+    torch.manual_seed(3)
+    env = DeployerEnv(num_envs=4, seed=0)
+    actor = make_actor(1, 13, CFG)
+    with set_exploration_type(ExplorationType.RANDOM):  # as the collector samples
+        td = env.rollout(2, actor, break_when_any_done=False)
+    actions = td["action"]
+    low, high = env.action_spec.space.low[:, None], env.action_spec.space.high[:, None]
+    assert (actions < low).any() and (actions > high).any()
+    # what the spacecraft got: a duty of 7 costs what a duty of 1 costs
+    costs = []
+    for duty in (7.0, 1.0):
+        core = DeployerCore(load_manifest("deployer"), load_scenario("speed"), 1, seed=0)
+        core.reset()
+        action = torch.zeros(1, 13, dtype=torch.float64)
+        action[0, 1] = duty
+        costs.append(core.step(action).thruster_cost)
+    assert torch.equal(costs[0], costs[1])
+
+
+def small_problem():
+    manifest = load_manifest("deployer")
+    manifest = dataclasses.replace(manifest, simulation=dataclasses.replace(manifest.simulation, max_slots=2))
+    scenario = load_scenario("speed")
+    scenario = dataclasses.replace(
+        scenario, classifier=dataclasses.replace(scenario.classifier, realisations=3)
+    )
+    return manifest, scenario
+
+
+@pytest.mark.slow
+def test_ppo_raises_the_mean_episode_reward():
+    """Reduced problem: 2-slot episodes, 3 realisations. Full pitch thrust identifies in one slot
+    (reward about -0.5); the initial policy mostly does not (about -1.4 over two slots). No entropy
+    bonus here, so that 24 updates show it (measured: -1.42 -> -0.80 and -1.39 -> -0.66 for seeds
+    0 and 1; with Table 1's 0.15 the same run only reaches about -1.0)."""
+    torch.manual_seed(0)
+    manifest, scenario = small_problem()
+    config = dataclasses.replace(CFG, n_steps=4, batch_size=32, learning_rate=3e-3, n_epochs=10, ent_coef=0.0)
+    env = DeployerEnv(16, manifest, scenario, seed=0)
+    actor, critic = make_actor(1, 13, config), make_critic(1, config)
+    loss, advantage = make_loss(actor, critic, config), make_advantage(critic, config)
+    optimizer, buffer = make_optimizer(loss, config), make_buffer(64, config)
+    from torchrl.collectors import Collector
+
+    collector = Collector(env, actor, frames_per_batch=64, total_frames=64 * 24, reset_at_each_iter=True,
+                          auto_register_policy_transforms=False)  # fmt: skip
+    means = []
+    for batch in collector:
+        means.append(float(batch["next", "reward"].sum() / batch["next", "done"].sum()))
+        ppo_update(batch, loss, advantage, optimizer, buffer, config)
+    collector.shutdown()
+    early, late = np.mean(means[:4]), np.mean(means[-4:])
+    assert late > early + 0.4, (early, late, means)
+
+
+def tiny_args(out: Path, extra=()):
+    sizes = ["--num-envs", "2", "--total-frames", "24", "--n-steps", "4", "--batch-size", "4"]
+    return [*sizes, "--n-epochs", "2", "--eval-envs", "2", "--no-progress", "--out", str(out), *extra]
+
+
+@pytest.mark.slow
+def test_resumed_run_equals_uninterrupted_run(tmp_path):
+    config = resolve_config(build_parser().parse_args(tiny_args(tmp_path / "a")))
+    whole = train(config, tmp_path / "a", progress=False)
+    part = train(config, tmp_path / "b", progress=False, stop_after=1)
+    assert part == {"update": 1, "frames": 8, "finished": False}
+    resumed = train(config, tmp_path / "b", resume=True, progress=False)
+    np.testing.assert_equal(
+        read_metrics(tmp_path / "a" / "metrics.csv"), read_metrics(tmp_path / "b" / "metrics.csv")
+    )
+    np.testing.assert_equal(whole, resumed)
+    for name in (
+        "best_sequence.json",
+        "classifier.pt",
+        "reward.png",
+        "actuators.png",
+        "config.json",
+        "checkpoint.pt",
+    ):
+        assert (tmp_path / "b" / name).stat().st_size > 0
+    saved = torch.load(tmp_path / "b" / "classifier.pt", weights_only=True)
+    assert saved["barycenters"].shape[0] == 3 and np.isfinite(saved["threshold"])  # soft-DTW may be < 0
+    assert 0.0 <= saved["held_out_accuracy"] <= 1.0 and saved["configurations"][0] == "P1 aboard, P2 aboard"
+    assert json.loads((tmp_path / "b" / "best_sequence.json").read_text())[0]["duration"] == 5.0
+
+
+@pytest.mark.slow
+def test_killed_run_resumes(tmp_path):
+    """SIGKILL the training command after its first checkpoint, resume it, compare with a run
+    never interrupted."""
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "agents.train", *tiny_args(out, ["--total-frames", "40"])]
+    proc = subprocess.Popen(
+        cmd, cwd=Path(__file__).parents[1], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 120
+    while not (out / "checkpoint.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert main(tiny_args(out, ["--total-frames", "40", "--resume"])) == 0
+    assert main(tiny_args(tmp_path / "whole", ["--total-frames", "40"])) == 0
+    rows = read_metrics(out / "metrics.csv")
+    assert len(rows) == 5
+    np.testing.assert_equal(rows, read_metrics(tmp_path / "whole" / "metrics.csv"))
+
+
+def test_damaged_checkpoints_are_refused(tmp_path, capsys):
+    config = resolve_config(build_parser().parse_args(tiny_args(tmp_path)))
+    with pytest.raises(CheckpointError, match="no checkpoint to resume from"):
+        load_checkpoint(tmp_path / "checkpoint.pt", config)
+    (tmp_path / "checkpoint.pt").write_bytes(b"\x80\x02garbage")
+    with pytest.raises(CheckpointError, match="unreadable or truncated checkpoint"):
+        load_checkpoint(tmp_path / "checkpoint.pt", config)
+    torch.save({"format": 1, "config": json.dumps({**config, "seed": 9})}, tmp_path / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=r"saved with other settings \(seed\)"):
+        load_checkpoint(tmp_path / "checkpoint.pt", config)
+    data = (tmp_path / "checkpoint.pt").read_bytes()
+    (tmp_path / "checkpoint.pt").write_bytes(data[: len(data) // 2])
+    assert main(tiny_args(tmp_path, ["--resume"])) == 2
+    assert "truncated checkpoint" in capsys.readouterr().err
+
+
+def test_cli_help_and_bad_flags(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    for flag in ("--n-steps", "--ent-coef", "--resume", "--num-collectors", "--checkpoint-every"):
+        assert flag in text
+    assert main(["--num-envs", "0", "--no-progress"]) == 2
+    assert "--num-envs must be >= 1" in capsys.readouterr().err
+    assert main(["--scenario", "sprint"]) == 2
+    assert "unknown scenario 'sprint'" in capsys.readouterr().err

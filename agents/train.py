@@ -267,21 +267,34 @@ def write_metrics(path: Path, rows: list[dict]) -> None:
 
 
 # ---------------------------------------------------------------------------------------- results
-def deterministic_sequence(actor_net, core: DeployerCore) -> Sequence:
-    """The policy's mean action for each slot, until the first environment's episode ends."""
+def deterministic_sequence(actor_net, core: DeployerCore) -> tuple[Sequence, dict]:
+    """The deterministic policy's sequence and its score on ``core``'s fresh environments.
+
+    The observation is the slot index, so the policy's mean actions for slots 0..max_slots-1 are a
+    fixed open-loop sequence. It is fired at every evaluation environment, and the response is
+    clustered after each slot. The sequence ends at the first slot where every environment
+    identifies its configurations (mean F1 = 1), or else at the slot with the best mean F1.
+    Returns the sequence and, at that slot, the mean F1, thruster on-time (s at full output) and
+    wheel electrical energy (J) per spacecraft.
+    """
     low, high = core.low.cpu(), core.high.cpu()
+    with torch.no_grad():
+        slots = torch.arange(core.max_slots, dtype=torch.float32)[:, None]
+        loc = actor_net(slots)[0].double()
+    actions = torch.maximum(torch.minimum(loc, high), low)
     core.reset()
-    actions = []
-    for slot in range(core.max_slots):
-        with torch.no_grad():
-            loc = actor_net(torch.full((1, 1), float(slot)))[0][0].double()
-        action = torch.maximum(torch.minimum(loc, high), low)
-        actions.append(action.numpy())
-        r = core.step(action.expand(core.num_envs, -1))
-        if r.terminated[0] or r.truncated[0]:
+    f1, on_time, energy = [], [0.0], [0.0]
+    for action in actions:
+        _, thr, whl = core.advance(action.expand(core.num_envs, -1))
+        f1.append(float(np.mean(core._classify())))
+        on_time.append(on_time[-1] + float(thr.sum(-1).mean()))
+        energy.append(energy[-1] + float(whl.abs().sum(-1).mean()))
+        if f1[-1] >= 1.0 - 1e-12:
             break
-    durations = np.full(len(actions), core.manifest.simulation.slot_duration)
-    return Sequence(actions=np.array(actions), durations=durations), r
+    best = len(f1) if f1[-1] >= 1.0 - 1e-12 else int(np.argmax(f1)) + 1
+    durations = np.full(best, core.manifest.simulation.slot_duration)
+    sequence = Sequence(actions=actions[:best].numpy(), durations=durations)
+    return sequence, {"f1": f1[best - 1], "thruster_on_time_s": on_time[best], "wheel_energy_j": energy[best]}
 
 
 def plot_results(out: Path, rows: list[dict], sequence: Sequence, n_thr: int, n_whl: int) -> None:
@@ -404,20 +417,17 @@ def finish(config: dict, out: Path, actor, manifest, scenario, rows: list[dict])
     """Best sequence, its score on fresh environments, its classifier, the figures, the summary."""
     net = actor.module[0].module if hasattr(actor.module[0], "module") else actor.module[0]
     evaluator = DeployerCore(manifest, scenario, config["eval_envs"], seed=config["seed"] + 1)
-    sequence, last = deterministic_sequence(net, evaluator)
+    sequence, score = deterministic_sequence(net, evaluator)
     (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
     classifier = fit_classifier(manifest, scenario, sequence, realisations=scenario.classifier.realisations)
     torch.save(classifier, out / "classifier.pt")
     plot_results(out, rows, sequence, manifest.n_thrusters, manifest.n_wheels)
-    dt = manifest.simulation.slot_duration
     summary = {
         "finished": True,
         "update": len(rows),
         "frames": int(rows[-1]["frames"]) if rows else 0,
         "slots": len(sequence),
-        "f1": float(last.f1.mean()),
-        "thruster_on_time_s": float(sequence.actions[:, : manifest.n_thrusters].sum() * dt),
-        "wheel_energy_fraction": float(last.wheel_cost.mean()),
+        **score,
         "held_out_accuracy": classifier["held_out_accuracy"],
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -442,8 +452,8 @@ def main(argv=None) -> int:
     print(
         f"trained {summary['frames']} frames in {time.perf_counter() - start:.0f} s -> {args.out}\n"
         f"best sequence: {summary['slots']} slots, F1 {summary['f1']:.3f} on {config['eval_envs']} fresh "
-        f"environments, thruster on-time {summary['thruster_on_time_s']:.1f} s (commanded), wheel energy "
-        f"{summary['wheel_energy_fraction']:.3f} of stall; classifier held-out accuracy "
+        f"environments, thruster on-time {summary['thruster_on_time_s']:.1f} s at full output, wheel "
+        f"energy {summary['wheel_energy_j']:.0f} J per spacecraft; classifier held-out accuracy "
         f"{summary['held_out_accuracy']:.3f}"
     )
     return 0

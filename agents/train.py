@@ -336,10 +336,16 @@ def plot_results(out: Path, rows: list[dict], sequence: Sequence, n_thr: int, n_
 
 # ---------------------------------------------------------------------------------------- training
 def train(
-    config: dict, out: Path, resume: bool = False, progress: bool = True, stop_after: int | None = None
+    config: dict,
+    out: Path,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+    on_update=None,
 ) -> dict:
     """Run (or resume) the training described by ``config``; ``stop_after`` ends the run after
-    that many updates in all (to test resuming). Returns the summary."""
+    that many updates in all (to test resuming); ``on_update(update, frames, actor_net)`` is called
+    after every update and ends training when it returns True (benchmarks). Returns the summary."""
     out.mkdir(parents=True, exist_ok=True)
     ppo = PPOConfig(**config["ppo"])
     manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
@@ -396,6 +402,8 @@ def train(
                             fuel=f"{stats['mean_thruster_cost']:.3f}")  # fmt: skip
             if update % config["checkpoint_every"] == 0 or update == total_updates:
                 save_checkpoint(out / "checkpoint.pt", update, frames, modules, env.core, config)
+            if on_update is not None and on_update(update, frames, policy_net(actor)):
+                break
         bar.close()
         collector.shutdown()
         if writer is not None:
@@ -413,9 +421,14 @@ def _tensorboard(out: Path):
     return SummaryWriter(str(out / "tb"))
 
 
+def policy_net(actor) -> torch.nn.Module:
+    """observation -> (action mean, scale): the network inside the ``ProbabilisticActor``."""
+    return actor.module[0].module
+
+
 def finish(config: dict, out: Path, actor, manifest, scenario, rows: list[dict]) -> dict:
     """Best sequence, its score on fresh environments, its classifier, the figures, the summary."""
-    net = actor.module[0].module if hasattr(actor.module[0], "module") else actor.module[0]
+    net = policy_net(actor)
     evaluator = DeployerCore(manifest, scenario, config["eval_envs"], seed=config["seed"] + 1)
     sequence, score = deterministic_sequence(net, evaluator)
     (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))

@@ -2,6 +2,7 @@
 
     python -m eval.bench sim [--json] [--threads 2] [--batches 1,16,256,4096] [--device cpu]
     python -m eval.bench env [--json] [--threads 2] [--num-envs 1,16,64,256] [--steps 10]
+    python -m eval.bench train [--json] [--budget-s 600] [--n-steps 20]
 
 ``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes,
 and of the plain per-spacecraft numpy RK4 loop of the same model (``eval.numpy_sim``), on the
@@ -14,6 +15,13 @@ spacecraft at a time, tslearn k-means every step), on the default scenario, unif
 actions from a fixed seed, ``--steps`` steps each (10 = one full episode, so every series length
 of an episode is clustered), finished environments reset as a collector would. The time is split
 into simulation, clustering and the rest.
+
+``train``: training frames per second, and the wall time until the deterministic policy's sequence
+first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environments, open loop),
+for our stack (TorchRL PPO on ``DeployerEnv`` x16) and for Stable-Baselines3's PPO on the
+paper-style reference environment, same seed, same Table 1 values, the same frames per update
+(``--n-steps`` per environment x 16 for us, x 16 in SB3's single environment), each within
+``--budget-s`` seconds of training. Evaluation time is not counted.
 """
 
 from __future__ import annotations
@@ -239,6 +247,112 @@ def print_env(result: dict) -> None:
         )
 
 
+def bench_train(args) -> dict:
+    """Time to a sequence with F1 = 1, ours against SB3 on the reference environment."""
+    import tempfile
+    from pathlib import Path
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.train import build_parser, deterministic_sequence, resolve_config, train
+    from vecsim.core import DeployerCore
+
+    flags = ["--num-envs", "16", "--n-steps", str(args.n_steps), "--seed", str(args.seed),
+             "--scenario", args.scenario, "--total-frames", str(10**9)]  # fmt: skip
+    config = resolve_config(build_parser().parse_args(flags))
+    manifest, scenario = load_manifest(config["manifest"]), _scenario(config["scenario"])
+    rows = []
+
+    def evaluate(name, frames, train_wall, actions_of):
+        evaluator = DeployerCore(manifest, scenario, 8, seed=args.seed + 1)
+        _, score = deterministic_sequence(actions_of, evaluator)
+        rows.append({"stack": name, "frames": frames, "train_s": train_wall, "f1": score["f1"]})
+        return score["f1"] >= 1.0 - 1e-12
+
+    # ours
+    clock = {"train": 0.0, "mark": time.perf_counter()}
+
+    def on_update(update, frames, net):
+        clock["train"] += time.perf_counter() - clock["mark"]
+        done = evaluate("ours", frames, clock["train"], net) or clock["train"] > args.budget_s
+        clock["mark"] = time.perf_counter()
+        return done
+
+    with tempfile.TemporaryDirectory() as out:
+        train(config, Path(out), progress=False, on_update=on_update)
+
+    # Stable-Baselines3 on the reference environment
+    env = ReferenceDeployerEnv(scenario=config["scenario"], seed=args.seed)
+    ppo = config["ppo"]
+    model = PPO(
+        "MlpPolicy", env, n_steps=ppo["n_steps"] * 16, batch_size=ppo["batch_size"],
+        learning_rate=ppo["learning_rate"], gamma=ppo["gamma"], gae_lambda=ppo["gae_lambda"],
+        clip_range=ppo["clip_range"], ent_coef=ppo["ent_coef"], vf_coef=ppo["vf_coef"],
+        max_grad_norm=ppo["max_grad_norm"], n_epochs=ppo["n_epochs"], seed=args.seed, device="cpu",
+    )  # fmt: skip
+
+    def sb3_actions(slots: torch.Tensor):
+        actions, _ = model.predict(slots.numpy(), deterministic=True)
+        return (torch.as_tensor(actions),)
+
+    class Stop(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.train_s, self.mark, self.stop = 0.0, time.perf_counter(), False
+
+        def _on_rollout_start(self) -> None:
+            if self.num_timesteps == 0:
+                return
+            self.train_s += time.perf_counter() - self.mark
+            self.stop = evaluate("sb3-reference", self.num_timesteps, self.train_s, sb3_actions)
+            self.mark = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            elapsed = self.train_s + time.perf_counter() - self.mark
+            return not self.stop and elapsed < args.budget_s
+
+    model.learn(total_timesteps=10**9, callback=Stop())
+    summary = {}
+    for stack in ("ours", "sb3-reference"):
+        mine = [r for r in rows if r["stack"] == stack]
+        hit = next((r for r in mine if r["f1"] >= 1.0 - 1e-12), None)
+        last = mine[-1] if mine else {"frames": 0, "train_s": float("nan"), "f1": float("nan")}
+        summary[stack] = {
+            "frames_per_s": last["frames"] / last["train_s"] if mine else float("nan"),
+            "time_to_f1_s": hit["train_s"] if hit else None,
+            "frames_to_f1": hit["frames"] if hit else None,
+            "updates": len(mine),
+            "best_f1": max((r["f1"] for r in mine), default=float("nan")),
+        }
+    return {"benchmark": "train", "budget_s": args.budget_s, "n_steps": args.n_steps, "rows": rows,
+            "summary": summary, "torch_threads": torch.get_num_threads()}  # fmt: skip
+
+
+def _scenario(name):
+    from vecsim.scenario import load_scenario
+
+    return load_scenario(name)
+
+
+def print_train(result: dict) -> None:
+    print(
+        f"train benchmark: budget {result['budget_s']} s of training per stack, "
+        f"{result['n_steps']} steps x 16 per update, torch threads {result['torch_threads']}"
+    )
+    print(
+        f"{'stack':<16} {'frames/s':>9} {'updates':>8} {'best F1':>8} {'time to F1=1':>13} "
+        f"{'frames to F1=1':>15}"
+    )
+    for stack, s in result["summary"].items():
+        reach = f"{s['time_to_f1_s']:.0f} s" if s["time_to_f1_s"] is not None else "not reached"
+        frames = str(s["frames_to_f1"]) if s["frames_to_f1"] is not None else "-"
+        print(
+            f"{stack:<16} {s['frames_per_s']:>9.2f} {s['updates']:>8} {s['best_f1']:>8.3f} {reach:>13} "
+            f"{frames:>15}"
+        )
+
+
 def _int_list(text: str) -> list[int]:
     try:
         values = [int(v) for v in text.split(",")]
@@ -261,6 +375,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p = sub.add_parser("train", help="time to an F1 = 1 sequence: ours against SB3 on the reference env")
+    p.add_argument("--budget-s", type=float, default=600.0, help="training seconds per stack (default 600)")
+    p.add_argument("--n-steps", type=int, default=20, help="steps per environment per update (default 20)")
+    p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
+    p.add_argument("--seed", type=int, default=0, help="seed of both runs")
+    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("env", help="environment steps per second against the reference environment")
     p.add_argument("--num-envs", type=_int_list, default=[1, 16, 64, 256], help="DeployerEnv batch sizes")
     p.add_argument("--steps", type=int, default=10, help="steps per run (default 10, one episode)")
@@ -277,7 +398,9 @@ def main(argv=None) -> int:
     if getattr(args, "device", "cpu").startswith("cuda") and not torch.cuda.is_available():
         print(f"error: --device {args.device}: CUDA is not available", file=sys.stderr)
         return 2
-    run, show = {"sim": (sim, print_sim), "env": (env, print_env)}[args.benchmark]
+    run, show = {"sim": (sim, print_sim), "env": (env, print_env), "train": (bench_train, print_train)}[
+        args.benchmark
+    ]
     result = run(args)
     if args.json:
         print(json.dumps(result, indent=2))

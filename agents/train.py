@@ -27,6 +27,7 @@ import argparse
 import csv
 import dataclasses
 import json
+import logging
 import os
 import sys
 import time
@@ -449,6 +450,7 @@ def finish(config: dict, out: Path, actor, manifest, scenario, rows: list[dict])
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
     try:
         config = resolve_config(args)
         if args.device.startswith("cuda") and not torch.cuda.is_available():

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import platform
 import sys
 import time
@@ -394,6 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
     torch.set_num_threads(args.threads)
     if getattr(args, "device", "cpu").startswith("cuda") and not torch.cuda.is_available():
         print(f"error: --device {args.device}: CUDA is not available", file=sys.stderr)

@@ -5,7 +5,10 @@ configuration, ``realisations`` noisy spacecraft each. Since the configuration o
 response is known, each configuration's barycenter is the soft-DTW barycenter of its own responses
 (no clustering needed). A response is then identified as the configuration of the nearest
 barycenter; the open-set threshold is the largest soft-DTW from a held-out response to its own
-configuration's barycenter, so a response farther than that from every barycenter is "unknown".
+configuration's barycenter plus one spread (that maximum minus the median), so a response farther
+than that from every barycenter is "unknown". The maximum alone, over 20 held-out responses,
+flagged about one true response in ten as unknown (measured); a wrong-mass payload still lands far
+beyond the widened threshold (tests/test_identify.py).
 
 ``classifier.pt`` holds plain tensors and strings (loadable with ``weights_only=True``) and everything
 needed without the RL stack: the sequence, the preprocessing, the barycenters, the names.
@@ -51,6 +54,7 @@ def fit_classifier(
     truth = torch.arange(core.n_configs).repeat_interleave(realisations)
     own = dists[torch.arange(len(truth)), truth]
     accuracy = float((dists.argmin(1) == truth).double().mean())
+    threshold = float(own.max() + (own.max() - own.median()))
     return {
         "format": 1,
         "manifest": manifest.source,
@@ -62,7 +66,7 @@ def fit_classifier(
         "sample_hz": scenario.classifier.sample_hz,
         "rate_scale": scenario.classifier.rate_scale,
         "barycenters": centers,
-        "threshold": float(own.max()),
+        "threshold": threshold,
         "held_out_accuracy": accuracy,
         "realisations": realisations,
     }

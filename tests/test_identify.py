@@ -1,0 +1,109 @@
+"""Identification from telemetry: right configuration, open set, CSV round trip, bad telemetry."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomllib
+import torch
+
+from agents.classifier import fit_classifier
+from eval.identify import main
+from vecsim.manifest import load_manifest, parse_manifest, resolve_config_path
+from vecsim.scenario import load_scenario
+from vecsim.sequence import load_sequence
+from vecsim.simulate import simulate
+
+SEQUENCE = Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json"
+
+
+@pytest.fixture(scope="module")
+def classifiers(tmp_path_factory):
+    out = {}
+    for name in ("deployer", "deployer6"):
+        manifest = load_manifest(name)
+        sequence = load_sequence(SEQUENCE, manifest)
+        path = tmp_path_factory.mktemp(name) / "classifier.pt"
+        torch.save(fit_classifier(manifest, load_scenario("speed"), sequence, realisations=20), path)
+        out[name] = (manifest, sequence, path)
+    return out
+
+
+def write_npz(path, manifest, stage, sequence, seed):
+    np.savez(path, **simulate(manifest, stage, sequence, realisations=1, seed=seed))
+    return path
+
+
+@pytest.mark.parametrize("name", ["deployer", "deployer6"])
+def test_every_configuration_is_identified(classifiers, tmp_path, capsys, name):
+    manifest, sequence, path = classifiers[name]
+    for stage, config in enumerate(manifest.configurations):
+        telemetry = write_npz(tmp_path / f"s{stage}.npz", manifest, stage, sequence, seed=100 + stage)
+        assert main(["classify", "--classifier", str(path), "--telemetry", str(telemetry)]) == 0
+        text = capsys.readouterr().out
+        assert f"configuration: {config.name} (margin" in text, text
+
+
+def test_off_manifest_payload_is_unknown(classifiers, tmp_path, capsys):
+    """P2 weighs 400 kg instead of 200 kg: no configuration of the manifest matches."""
+    manifest, sequence, path = classifiers["deployer"]
+    data = tomllib.loads(resolve_config_path("deployer").read_text())
+    data["payloads"]["P2"]["mass"] = 400.0
+    heavy = parse_manifest(data, source="heavy.toml")
+    telemetry = write_npz(tmp_path / "heavy.npz", heavy, 0, sequence, seed=5)
+    assert main(["classify", "--classifier", str(path), "--telemetry", str(telemetry), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["configuration"] == "unknown" and not result["known"]
+    assert min(result["distances"].values()) > result["threshold"]
+
+
+def test_csv_round_trip_and_fit_from_telemetry(classifiers, tmp_path, capsys):
+    manifest, sequence, path = classifiers["deployer"]
+    npz = write_npz(tmp_path / "s1.npz", manifest, 1, sequence, seed=7)
+    data = np.load(npz)
+    csv = tmp_path / "s1.csv"
+    rows = np.column_stack([data["t"], data["omega_measured"][0]])
+    np.savetxt(csv, rows, delimiter=",", header="t,wx,wy,wz", comments="", fmt="%.17g")
+    assert main(["classify", "--classifier", str(path), "--telemetry", str(npz), "--json"]) == 0
+    from_npz = capsys.readouterr().out
+    assert main(["classify", "--classifier", str(path), "--telemetry", str(csv), "--json"]) == 0
+    assert capsys.readouterr().out == from_npz
+    # a classifier fitted from labelled recordings alone identifies a new recording
+    files, labels = [], []
+    for stage, config in enumerate(manifest.configurations):
+        for k in range(4):
+            files.append(
+                str(
+                    write_npz(
+                        tmp_path / f"f{stage}{k}.npz", manifest, stage, sequence, seed=200 + 10 * stage + k
+                    )
+                )
+            )
+            labels.append(config.name.replace(" ", "_"))
+    out = tmp_path / "fitted.pt"
+    assert (
+        main(["fit", "--telemetry", *files, "--labels", *labels, "--duration", "20", "--out", str(out)]) == 0
+    )
+    capsys.readouterr()
+    assert main(["classify", "--classifier", str(out), "--telemetry", str(csv)]) == 0
+    assert "configuration: P1_deployed,_P2_aboard" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("t,wx,wy\n0,0,0\n", "missing column(s) ['wz']"),
+        ("t,wx,wy,wz\n0,0,0,0\n0.1,nan,0,0\n", "NaN or infinite value at sample 1"),
+        ("t,wx,wy,wz\n0,0,0,0\n0.2,0,0,0\n0.1,0,0,0\n", "time is not increasing at sample 2"),
+        ("t,wx,wy,wz\n0,0,0,0\n0.1,0,0,0\n0.2,0,0,0\n", "but the sequence runs from 0 to 20 s"),
+        ("t,wx,wy,wz\n" + "".join(f"{0.3 * k},0,0,0\n" for k in range(100)), "cannot resample"),
+        ("t,wx,wy,wz\n0,0,0,0\n0.1,zero,0,0\n", "line 3: not a number"),
+    ],
+)
+def test_bad_telemetry_is_refused(classifiers, tmp_path, capsys, content, message):
+    _, _, path = classifiers["deployer"]
+    bad = tmp_path / "bad.csv"
+    bad.write_text(content)
+    assert main(["classify", "--classifier", str(path), "--telemetry", str(bad)]) == 2
+    assert message in capsys.readouterr().err

@@ -27,6 +27,8 @@ from vecsim.scenario import Scenario
 from vecsim.sequence import Sequence, sequence_to_json
 from vecsim.softdtw import cdist_soft_dtw
 
+HELD_OUT_SEED_OFFSET = 1  # the held-out responses use seed + 1 (eval.robustness reuses them at 1x)
+
 
 def simulate_series(manifest: Manifest, scenario: Scenario, sequence: Sequence, realisations: int, seed: int):
     """Classifier inputs (C, R, T, 3) of every candidate configuration under ``sequence``."""
@@ -47,7 +49,7 @@ def fit_classifier(
     """Barycenters (C, T, 3) from ``realisations`` responses per configuration and the open-set
     threshold from as many held-out ones (module docstring)."""
     train, core = simulate_series(manifest, scenario, sequence, realisations, seed)
-    held_out, _ = simulate_series(manifest, scenario, sequence, realisations, seed + 1)
+    held_out, _ = simulate_series(manifest, scenario, sequence, realisations, seed + HELD_OUT_SEED_OFFSET)
     gamma = scenario.classifier.gamma
     centers = softdtw_barycenter(train, gamma, max_iter=100)  # (C, T, 3)
     dists = cdist_soft_dtw(held_out.reshape(-1, *held_out.shape[2:]), centers, gamma)
@@ -69,4 +71,5 @@ def fit_classifier(
         "threshold": threshold,
         "held_out_accuracy": accuracy,
         "realisations": realisations,
+        "seed": seed,
     }

@@ -1,0 +1,162 @@
+"""Classifier accuracy against noise multipliers (paper 3.5, Figs. 17-18).
+
+    python -m eval.robustness --run DIR [--multipliers 1,1.5,2,3,4,5] [--seeds 5] [--out DIR]
+
+Fires the run's best sequence (``DIR/best_sequence.json``) at every candidate configuration with the
+sensor noise (gyro white noise and bias) or, separately, the actuation noise (thruster, wheel and
+magnetorquer output errors and the disturbance torque) multiplied, and classifies each response
+with the run's classifier (``DIR/classifier.pt``, nearest barycenter). For each multiplier: the
+accuracy over ``seeds`` x configurations x realisations responses and its 95% Wilson interval.
+
+Writes ``robustness.csv`` (columns ``kind, multiplier, responses, correct, accuracy, ci_low,
+ci_high``), ``robustness_sensor.png`` and ``robustness_actuation.png``. Seed 0 of each multiplier
+reuses the classifier's held-out draws, so at 1x it reproduces the classifier's held-out accuracy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agents.classifier import HELD_OUT_SEED_OFFSET, simulate_series
+from vecsim.manifest import Manifest, load_manifest
+from vecsim.scenario import load_scenario
+from vecsim.sequence import load_sequence
+from vecsim.softdtw import cdist_soft_dtw
+
+COLUMNS = ["kind", "multiplier", "responses", "correct", "accuracy", "ci_low", "ci_high"]
+
+
+def scaled_noise(manifest: Manifest, kind: str, factor: float) -> Manifest:
+    """The manifest with its sensor or its actuation noise multiplied by ``factor``."""
+    if kind == "sensor":
+        gyro = manifest.gyro
+        return dataclasses.replace(
+            manifest,
+            gyro=dataclasses.replace(
+                gyro, noise_sigma=gyro.noise_sigma * factor, bias_sigma=gyro.bias_sigma * factor
+            ),
+        )
+    noise = manifest.noise
+    return dataclasses.replace(
+        manifest,
+        noise=dataclasses.replace(
+            noise,
+            thruster_scale_sigma=noise.thruster_scale_sigma * factor,
+            wheel_voltage_sigma=noise.wheel_voltage_sigma * factor,
+            dipole_sigma=noise.dipole_sigma * factor,
+            disturbance_torque_sigma=noise.disturbance_torque_sigma * factor,
+        ),
+    )
+
+
+def wilson(correct: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval of a proportion."""
+    p = correct / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
+
+
+def sweep(run: Path, multipliers: list[float], seeds: int) -> list[dict]:
+    config = json.loads((run / "config.json").read_text())
+    manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
+    classifier = torch.load(run / "classifier.pt", weights_only=True)
+    sequence = load_sequence(run / "best_sequence.json", manifest)
+    centers = classifier["barycenters"]
+    realisations = int(classifier["realisations"])
+    rows = []
+    for kind in ("sensor", "actuation"):
+        for factor in multipliers:
+            noisy = scaled_noise(manifest, kind, factor)
+            correct = total = 0
+            for k in range(seeds):
+                seed = classifier["seed"] + HELD_OUT_SEED_OFFSET + 1000 * k
+                series, _ = simulate_series(noisy, scenario, sequence, realisations, seed)
+                flat = series.reshape(-1, *series.shape[2:])
+                truth = torch.arange(series.shape[0]).repeat_interleave(realisations)
+                guess = cdist_soft_dtw(flat, centers, classifier["gamma"]).argmin(1)
+                correct += int((guess == truth).sum())
+                total += len(truth)
+            low, high = wilson(correct, total)
+            rows.append({"kind": kind, "multiplier": factor, "responses": total, "correct": correct,
+                         "accuracy": correct / total, "ci_low": low, "ci_high": high})  # fmt: skip
+    return rows
+
+
+def plot(rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for kind, title in (
+        ("sensor", "Classifier accuracy vs sensor noise"),
+        ("actuation", "Classifier accuracy vs actuation noise"),
+    ):
+        mine = [r for r in rows if r["kind"] == kind]
+        x = [r["multiplier"] for r in mine]
+        y = np.array([r["accuracy"] for r in mine])
+        err = np.array(
+            [[r["accuracy"] - r["ci_low"] for r in mine], [r["ci_high"] - r["accuracy"] for r in mine]]
+        )
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3)
+        ax.set_xlabel(f"{kind} noise multiplier (1 = training level)")
+        ax.set_ylabel("accuracy (95% Wilson interval)")
+        ax.set_ylim(0, 1.05)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / f"robustness_{kind}.png", dpi=100)
+        plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m eval.robustness", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--run", type=Path, required=True, help="training output folder")
+    parser.add_argument(
+        "--multipliers", default="1,1.5,2,3,4,5", help="noise multipliers (default 1,1.5,2,3,4,5)"
+    )
+    parser.add_argument("--seeds", type=int, default=5, help="independent draws per multiplier (default 5)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: the run folder)")
+    args = parser.parse_args(argv)
+    try:
+        multipliers = [float(v) for v in args.multipliers.split(",")]
+    except ValueError:
+        print(
+            f"error: --multipliers must be comma-separated numbers, got {args.multipliers!r}", file=sys.stderr
+        )
+        return 2
+    missing = [
+        n for n in ("config.json", "classifier.pt", "best_sequence.json") if not (args.run / n).exists()
+    ]
+    if missing or args.seeds < 1 or min(multipliers) <= 0:
+        why = f"{args.run} lacks {missing}" if missing else "--seeds must be >= 1 and multipliers > 0"
+        print(f"error: {why}", file=sys.stderr)
+        return 2
+    out = args.out or args.run
+    out.mkdir(parents=True, exist_ok=True)
+    rows = sweep(args.run, multipliers, args.seeds)
+    with open(out / "robustness.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    plot(rows, out)
+    for r in rows:
+        print(f"{r['kind']:<9} x{r['multiplier']:<4g} accuracy {r['accuracy']:.3f} "
+              f"[{r['ci_low']:.3f}, {r['ci_high']:.3f}] over {r['responses']} responses")  # fmt: skip
+    print(f"-> {out / 'robustness.csv'}, robustness_sensor.png, robustness_actuation.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""Robustness sweep: documented CSV, 1x equals the held-out accuracy, no rise with noise."""
+
+import csv
+import json
+from pathlib import Path
+
+import torch
+
+from agents.classifier import fit_classifier
+from agents.train import build_parser, resolve_config
+from eval.robustness import COLUMNS, main, wilson
+from vecsim.manifest import load_manifest
+from vecsim.scenario import load_scenario
+from vecsim.sequence import load_sequence, sequence_to_json
+
+SEQUENCE = Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json"
+
+
+def test_sweep_csv_and_figures(tmp_path, capsys):
+    manifest, scenario = load_manifest("deployer"), load_scenario("speed")
+    sequence = load_sequence(SEQUENCE, manifest)
+    config = resolve_config(build_parser().parse_args(["--out", str(tmp_path)]))
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    (tmp_path / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest)))
+    classifier = fit_classifier(manifest, scenario, sequence, realisations=6)
+    torch.save(classifier, tmp_path / "classifier.pt")
+    assert main(["--run", str(tmp_path), "--multipliers", "1,4", "--seeds", "2"]) == 0
+    with open(tmp_path / "robustness.csv", newline="") as handle:
+        reader = csv.DictReader(handle)
+        assert reader.fieldnames == COLUMNS
+        rows = list(reader)
+    assert [(r["kind"], float(r["multiplier"])) for r in rows] == [
+        ("sensor", 1.0), ("sensor", 4.0), ("actuation", 1.0), ("actuation", 4.0)
+    ]  # fmt: skip
+    for kind in ("sensor", "actuation"):
+        one, four = (r for r in rows if r["kind"] == kind)
+        assert int(one["responses"]) == 2 * 3 * 6
+        assert float(four["accuracy"]) <= float(one["ci_high"])  # no rise beyond the interval
+    # at 1x, the first draw is the classifier's own held-out set: run it alone to compare exactly
+    assert (
+        main(["--run", str(tmp_path), "--multipliers", "1", "--seeds", "1", "--out", str(tmp_path / "one")])
+        == 0
+    )
+    with open(tmp_path / "one" / "robustness.csv", newline="") as handle:
+        first = next(csv.DictReader(handle))
+    assert float(first["accuracy"]) == classifier["held_out_accuracy"]
+    for name in ("robustness_sensor.png", "robustness_actuation.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert "accuracy" in capsys.readouterr().out
+
+
+def test_wilson_interval_and_bad_input(tmp_path, capsys):
+    low, high = wilson(90, 100)
+    assert 0.82 < low < 0.9 < high < 0.95
+    assert wilson(10, 10)[1] == 1.0
+    assert main(["--run", str(tmp_path)]) == 2
+    assert "lacks ['config.json', 'classifier.pt', 'best_sequence.json']" in capsys.readouterr().err

@@ -304,7 +304,7 @@ def plot_results(out: Path, rows: list[dict], sequence: Sequence, n_thr: int, n_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(10, 7))  # 1000 x 700 pixels, as every figure of eval.plots
     frames = [r["frames"] for r in rows]
     ax.plot(frames, [r["mean_episode_reward"] for r in rows], marker="o", ms=3)
     ax.set_xlabel("frames (environment steps)")
@@ -317,7 +317,7 @@ def plot_results(out: Path, rows: list[dict], sequence: Sequence, n_thr: int, n_
 
     a = sequence.actions
     slots = np.arange(1, len(a) + 1)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(10, 7))
     width = 0.28
     ax.bar(slots - width, a[:, :n_thr].sum(1) / n_thr, width, label="thrusters (mean duty)")
     ax.bar(slots, np.abs(a[:, n_thr : n_thr + n_whl]).mean(1), width, label="wheels (mean |V| / Vs)")

@@ -28,3 +28,37 @@ def edited(deployer_data):
         return parse_manifest(data, source="test.toml")
 
     return build
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    """A training output folder without training: the four-slot thruster sequence as the best
+    sequence, its classifier (6 realisations), the speed scenario's config and two metric rows."""
+    import json
+    from pathlib import Path
+
+    import torch
+
+    from agents.classifier import fit_classifier
+    from agents.train import build_parser, resolve_config, write_metrics
+    from vecsim.scenario import load_scenario
+    from vecsim.sequence import load_sequence, sequence_to_json
+
+    manifest = load_manifest("deployer")
+    sequence = load_sequence(
+        Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json", manifest
+    )
+    config = resolve_config(build_parser().parse_args(["--out", str(tmp_path)]))
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    (tmp_path / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest)))
+    torch.save(
+        fit_classifier(manifest, load_scenario("speed"), sequence, realisations=6), tmp_path / "classifier.pt"
+    )
+    row = dict.fromkeys(
+        ["episodes", "mean_final_f1", "success_rate", "mean_episode_slots", "mean_thruster_cost",
+         "mean_wheel_cost", "loss_objective", "loss_critic", "loss_entropy", "clip_fraction"], 0.5
+    )  # fmt: skip
+    rows = [{"update": 1, "frames": 320, "mean_episode_reward": -6.0, **row},
+            {"update": 2, "frames": 640, "mean_episode_reward": -5.0, **row}]  # fmt: skip
+    write_metrics(tmp_path / "metrics.csv", rows)
+    return tmp_path

@@ -1,29 +1,15 @@
 """Robustness sweep: documented CSV, 1x equals the held-out accuracy, no rise with noise."""
 
 import csv
-import json
-from pathlib import Path
 
 import torch
 
-from agents.classifier import fit_classifier
-from agents.train import build_parser, resolve_config
 from eval.robustness import COLUMNS, main, wilson
-from vecsim.manifest import load_manifest
-from vecsim.scenario import load_scenario
-from vecsim.sequence import load_sequence, sequence_to_json
-
-SEQUENCE = Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json"
 
 
-def test_sweep_csv_and_figures(tmp_path, capsys):
-    manifest, scenario = load_manifest("deployer"), load_scenario("speed")
-    sequence = load_sequence(SEQUENCE, manifest)
-    config = resolve_config(build_parser().parse_args(["--out", str(tmp_path)]))
-    (tmp_path / "config.json").write_text(json.dumps(config))
-    (tmp_path / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest)))
-    classifier = fit_classifier(manifest, scenario, sequence, realisations=6)
-    torch.save(classifier, tmp_path / "classifier.pt")
+def test_sweep_csv_and_figures(run_dir, capsys):
+    tmp_path = run_dir
+    classifier = torch.load(tmp_path / "classifier.pt", weights_only=True)
     assert main(["--run", str(tmp_path), "--multipliers", "1,4", "--seeds", "2"]) == 0
     with open(tmp_path / "robustness.csv", newline="") as handle:
         reader = csv.DictReader(handle)

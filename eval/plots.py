@@ -1,0 +1,122 @@
+"""The paper's figures for a training run.
+
+    python -m eval.plots --run DIR [--out DIR] [--realisations 10]
+
+Writes, each 1000 x 700 pixels:
+
+* ``responses.png``: the responses of every candidate configuration to the run's best sequence,
+  ``realisations`` noisy spacecraft each, as the classifier sees them (1 s means of the gyro rates,
+  relative to the first, mrad/s), one colour per configuration (paper Figs. 6 and 8);
+* ``barycenters.png``: the classifier's barycenter of each configuration (paper Figs. 7 and 9);
+* ``reward.png`` and ``actuators.png``: mean episode reward against frames and the sequence's
+  actuator utilisation per slot (paper Figs. 11-16), from ``metrics.csv`` and ``best_sequence.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agents.classifier import simulate_series
+from agents.train import plot_results, read_metrics
+from vecsim.manifest import load_manifest
+from vecsim.scenario import load_scenario
+from vecsim.sequence import load_sequence
+
+SIZE = (10, 7)  # inches at 100 dpi: 1000 x 700 pixels
+AXES = ("x", "y", "z")
+
+
+def _panels(title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=SIZE, sharex=True)
+    axes[0].set_title(title)
+    return plt, fig, axes
+
+
+def plot_responses(series: np.ndarray, names: list[str], sample_hz: float, path: Path) -> None:
+    """series (C, R, T, 3) mrad/s."""
+    plt, fig, axes = _panels("Responses of every configuration to the sequence (classifier input)")
+    t = (np.arange(series.shape[2]) + 1) / sample_hz
+    for c, name in enumerate(names):
+        for r in range(series.shape[1]):
+            for k, ax in enumerate(axes):
+                ax.plot(
+                    t,
+                    series[c, r, :, k],
+                    color=f"C{c}",
+                    lw=0.7,
+                    alpha=0.5,
+                    label=name if (r == 0 and k == 0) else None,
+                )
+    for k, ax in enumerate(axes):
+        ax.set_ylabel(f"d omega_{AXES[k]} [mrad/s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_barycenters(centers: np.ndarray, names: list[str], sample_hz: float, path: Path) -> None:
+    """centers (C, T, 3) mrad/s."""
+    plt, fig, axes = _panels("Soft-DTW barycenters of the configurations")
+    t = (np.arange(centers.shape[1]) + 1) / sample_hz
+    for c, name in enumerate(names):
+        for k, ax in enumerate(axes):
+            ax.plot(t, centers[c, :, k], color=f"C{c}", lw=1.5, label=name if k == 0 else None)
+    for k, ax in enumerate(axes):
+        ax.set_ylabel(f"d omega_{AXES[k]} [mrad/s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m eval.plots", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--run", type=Path, required=True, help="training output folder")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: the run folder)")
+    parser.add_argument(
+        "--realisations", type=int, default=10, help="responses per configuration (default 10)"
+    )
+    parser.add_argument("--seed", type=int, default=3, help="seed of the plotted responses")
+    args = parser.parse_args(argv)
+    needed = ("config.json", "classifier.pt", "best_sequence.json", "metrics.csv")
+    missing = [n for n in needed if not (args.run / n).exists()]
+    if missing:
+        print(f"error: {args.run} lacks {missing}", file=sys.stderr)
+        return 2
+    out = args.out or args.run
+    out.mkdir(parents=True, exist_ok=True)
+    config = json.loads((args.run / "config.json").read_text())
+    manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
+    sequence = load_sequence(args.run / "best_sequence.json", manifest)
+    classifier = torch.load(args.run / "classifier.pt", weights_only=True)
+    series, _ = simulate_series(manifest, scenario, sequence, args.realisations, args.seed)
+    names = classifier["configurations"]
+    plot_responses(series.numpy(), names, classifier["sample_hz"], out / "responses.png")
+    plot_barycenters(
+        classifier["barycenters"].numpy(), names, classifier["sample_hz"], out / "barycenters.png"
+    )
+    plot_results(
+        out, read_metrics(args.run / "metrics.csv"), sequence, manifest.n_thrusters, manifest.n_wheels
+    )
+    print(f"responses.png, barycenters.png, reward.png, actuators.png -> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""Is PPO worth it? Open-loop baselines with the same reward, action space and step budget.
+
+    python -m eval.baselines [--run DIR] [--budget-steps 3200] [--population 16] [--evals 2] [--json]
+
+Every method proposes whole sequences of ``max_slots`` actions (the observation is only the slot
+index, so a policy is a sequence). A sequence is scored by the episode return it earns (paper Eq. 11,
+the scenario's reward and episode rules) averaged over ``--evals`` environments with fresh noise;
+every environment step spent on scoring counts against ``--budget-steps``.
+
+* ``random search``: sequences drawn uniformly from the action box; the best is kept;
+* ``cross-entropy``: a diagonal Gaussian over sequences, refitted to the best 20% of each
+  population (samples clipped to the box);
+* ``all thrusters full`` and ``pitch thruster full``: hand-made; the first fires the six couples
+  at once, which cancel;
+* ``null``: no actuation;
+* ``PPO run``: the deterministic sequence of a training run (``--run DIR``), scored the same way.
+
+For each: best mean return, its F1 at the end of the episode, thruster on-time (s at full output)
+and wheel electrical energy (J) per spacecraft as simulated, and the environment steps used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vecsim.core import DeployerCore
+from vecsim.manifest import load_manifest
+from vecsim.scenario import load_scenario
+from vecsim.sequence import load_sequence
+
+COLUMNS = ["method", "best_return", "f1", "thruster_on_time_s", "wheel_energy_j", "steps_used"]
+
+
+def score(core: DeployerCore, sequences: np.ndarray, evals: int) -> tuple[np.ndarray, list[dict], int]:
+    """Mean episode return (P,) of sequences (P, S, A) over ``evals`` environments each; per
+    sequence the mean end-of-episode F1, thruster on-time (s at full output) and wheel electrical
+    energy (J) per spacecraft; and the environment steps the episodes took."""
+    n = len(sequences)
+    if core.num_envs != n * evals:
+        raise ValueError(f"core has {core.num_envs} environments, {n} x {evals} needed")
+    core.reset()
+    returns, f1 = np.zeros(n * evals), np.zeros(n * evals)
+    on_time, energy = np.zeros(n * evals), np.zeros(n * evals)
+    live = np.ones(n * evals, dtype=bool)
+    steps = 0
+    owner = np.repeat(np.arange(n), evals)
+    for slot in range(core.max_slots):
+        r = core.step(torch.as_tensor(sequences[owner, slot]))
+        steps += int(live.sum())
+        returns[live] += r.reward.numpy()[live]
+        on_time[live] += r.thruster_cost.numpy()[live] * core._thruster_norm
+        energy[live] += r.wheel_cost.numpy()[live] * core._wheel_norm
+        ended = (r.terminated | r.truncated).numpy()
+        f1[live & ended] = r.f1.numpy()[live & ended]
+        live &= ~ended
+        core.reset(torch.as_tensor(ended))  # finished environments restart; their results no longer count
+        if not live.any():
+            break
+    per = lambda x: x.reshape(n, evals).mean(1)  # noqa: E731
+    details = [
+        {"f1": a, "thruster_on_time_s": b, "wheel_energy_j": c}
+        for a, b, c in zip(per(f1), per(on_time), per(energy))
+    ]
+    return per(returns), details, steps
+
+
+def run_baselines(args) -> list[dict]:
+    manifest, scenario = load_manifest(args.manifest), load_scenario(args.scenario)
+    rng = np.random.default_rng(args.seed)
+    probe = DeployerCore(manifest, scenario, 1, seed=args.seed)
+    low, high = probe.low.numpy(), probe.high.numpy()
+    slots, width = probe.max_slots, low.size
+    pop = args.population
+    core = DeployerCore(manifest, scenario, pop * args.evals, seed=args.seed)
+    single = DeployerCore(manifest, scenario, args.evals, seed=args.seed + 7)
+    rows = []
+
+    def report(method, ret, detail, steps):
+        rows.append({"method": method, "best_return": float(ret), **{k: float(v) for k, v in detail.items()},
+                     "steps_used": int(steps)})  # fmt: skip
+
+    # random search
+    best, used = (-np.inf, None, None), 0
+    while used < args.budget_steps:
+        cand = rng.uniform(low, high, size=(pop, slots, width))
+        ret, det, steps = score(core, cand, args.evals)
+        used += steps
+        k = int(np.argmax(ret))
+        if ret[k] > best[0]:
+            best = (ret[k], cand[k], det[k])
+    report("random search", best[0], best[2], used)
+
+    # cross-entropy method
+    mean, std = (low + high) / 2 * np.ones((slots, width)), (high - low) / 2 * np.ones((slots, width))
+    best, used = (-np.inf, None, None), 0
+    elite = max(2, pop // 5)
+    while used < args.budget_steps:
+        cand = np.clip(rng.normal(mean, std, size=(pop, slots, width)), low, high)
+        ret, det, steps = score(core, cand, args.evals)
+        used += steps
+        order = np.argsort(ret)[::-1][:elite]
+        mean, std = cand[order].mean(0), cand[order].std(0) + 1e-3
+        if ret[order[0]] > best[0]:
+            best = (ret[order[0]], cand[order[0]], det[order[0]])
+    report("cross-entropy", best[0], best[2], used)
+
+    # hand-made sequences and the PPO run, scored on their own environments
+    fixed = {}
+    full = np.zeros((slots, width))
+    full[:, : manifest.n_thrusters] = 1.0
+    fixed["all thrusters full"] = full
+    pitch = np.zeros((slots, width))
+    pitch[:, 1 % manifest.n_thrusters] = 1.0
+    fixed["pitch thruster full"] = pitch
+    fixed["null"] = np.zeros((slots, width))
+    if args.run is not None:
+        seq = load_sequence(args.run / "best_sequence.json", manifest).actions
+        padded = np.zeros((slots, width))
+        padded[: len(seq)] = seq
+        fixed["PPO run"] = padded
+    for method, sequence in fixed.items():
+        ret, det, steps = score(single, sequence[None], args.evals)
+        report(method, ret[0], det[0], steps)
+    return rows
+
+
+def print_table(rows: list[dict]) -> None:
+    print(f"{'method':<22} {'best return':>12} {'F1':>6} {'thruster s':>11} {'wheel J':>9} {'steps':>7}")
+    for r in rows:
+        print(f"{r['method']:<22} {r['best_return']:>12.3f} {r['f1']:>6.3f} {r['thruster_on_time_s']:>11.1f} "
+              f"{r['wheel_energy_j']:>9.0f} {r['steps_used']:>7}")  # fmt: skip
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m eval.baselines", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--run", type=Path, default=None, help="training output folder to compare (optional)")
+    parser.add_argument("--manifest", default="deployer", help="manifest (default deployer)")
+    parser.add_argument("--scenario", default="speed", help="scenario (default speed)")
+    parser.add_argument(
+        "--budget-steps", type=int, default=3200, help="environment steps per search method (default 3200)"
+    )
+    parser.add_argument("--population", type=int, default=16, help="sequences scored together (default 16)")
+    parser.add_argument(
+        "--evals", type=int, default=2, help="environments that score each sequence (default 2)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the searches and the environments")
+    parser.add_argument("--json", action="store_true", help="print the table as JSON")
+    args = parser.parse_args(argv)
+    if args.run is not None and not (args.run / "best_sequence.json").exists():
+        print(f"error: {args.run} has no best_sequence.json", file=sys.stderr)
+        return 2
+    if min(args.budget_steps, args.population, args.evals) < 1:
+        print("error: --budget-steps, --population and --evals must be >= 1", file=sys.stderr)
+        return 2
+    rows = run_baselines(args)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print_table(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""The baselines run on a small budget and give the documented table columns."""
+
+import json
+
+from eval.baselines import COLUMNS, main
+
+
+def test_baselines_small_budget(run_dir, capsys):
+    args = ["--run", str(run_dir), "--budget-steps", "8", "--population", "2", "--evals", "1", "--json"]
+    assert main(args) == 0
+    rows = json.loads(capsys.readouterr().out)
+    methods = [r["method"] for r in rows]
+    assert methods == [
+        "random search",
+        "cross-entropy",
+        "all thrusters full",
+        "pitch thruster full",
+        "null",
+        "PPO run",
+    ]
+    for row in rows:
+        assert list(row) == COLUMNS
+        assert 0.0 <= row["f1"] <= 1.0 and row["steps_used"] >= 1
+    null = rows[methods.index("null")]
+    assert null["thruster_on_time_s"] == 0.0 and null["wheel_energy_j"] == 0.0
+    assert rows[0]["steps_used"] >= 8  # the searches spend their budget
+    # the four-slot thruster sequence of the fixture fires thrusters, at most 4 slots x 5 s
+    assert 0.0 < rows[methods.index("PPO run")]["thruster_on_time_s"] <= 20.0
+
+
+def test_bad_arguments(tmp_path, capsys):
+    assert main(["--run", str(tmp_path)]) == 2
+    assert "has no best_sequence.json" in capsys.readouterr().err
+    assert main(["--budget-steps", "0"]) == 2

@@ -208,6 +208,7 @@ def test_stable_baselines3_ppo_learns_without_error():
 
     env = gymnasium.make("Deployer-v0")
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=256)
-    action, _ = model.predict(np.zeros(1, dtype=np.float32), deterministic=True)
-    assert env.action_space.contains(np.clip(action, env.action_space.low, env.action_space.high))
+    assert model.num_timesteps == 256
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))  # it updated

@@ -107,3 +107,17 @@ def test_bad_telemetry_is_refused(classifiers, tmp_path, capsys, content, messag
     bad.write_text(content)
     assert main(["classify", "--classifier", str(path), "--telemetry", str(bad)]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_fit_refuses_mismatched_labels_and_writes_nothing(classifiers, tmp_path, capsys):
+    manifest, sequence, _ = classifiers["deployer"]
+    telemetry = write_npz(tmp_path / "a.npz", manifest, 0, sequence, seed=1)
+    out = tmp_path / "fitted.pt"
+    args = ["fit", "--telemetry", str(telemetry), "--labels", "a", "b", "--duration", "20", "--out", str(out)]
+    assert main(args) == 2
+    assert "1 telemetry files but 2 labels" in capsys.readouterr().err
+    assert not out.exists()
+    args = ["fit", "--telemetry", str(telemetry), "--labels", "a", "--duration", "40", "--out", str(out)]
+    assert main(args) == 2
+    assert "but the sequence runs from 0 to 40 s" in capsys.readouterr().err
+    assert not out.exists()

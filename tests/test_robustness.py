@@ -41,3 +41,11 @@ def test_wilson_interval_and_bad_input(tmp_path, capsys):
     assert wilson(10, 10)[1] == 1.0
     assert main(["--run", str(tmp_path)]) == 2
     assert "lacks ['config.json', 'classifier.pt', 'best_sequence.json']" in capsys.readouterr().err
+
+
+def test_bad_multipliers_are_named(run_dir, capsys):
+    assert main(["--run", str(run_dir), "--multipliers", "1,two"]) == 2
+    assert "--multipliers must be comma-separated numbers, got '1,two'" in capsys.readouterr().err
+    assert main(["--run", str(run_dir), "--multipliers", "0,1"]) == 2
+    assert "multipliers > 0" in capsys.readouterr().err
+    assert not (run_dir / "robustness.csv").exists()  # nothing written

@@ -122,7 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
         "n_epochs": "passes over each rollout",
     }
     for name, kind in PPO_FLAGS.items():
-        table.add_argument("--" + name.replace("_", "-"), type=eval(kind), default=None, help=helps[name])
+        kinds = {"int": int, "float": float}
+        table.add_argument("--" + name.replace("_", "-"), type=kinds[kind], default=None, help=helps[name])
     return parser
 
 

@@ -42,6 +42,7 @@ from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import load_manifest
 from vecsim.noise import draw_realisation
 from vecsim.rollout import run_slot
+from vecsim.scenario import load_scenario
 
 # one slot with every actuator in use: two thrusters at partial duty, all wheels, all rods
 BENCH_ACTION = [0.0, 0.6, 0.0, 0.0, 0.0, 0.3, 1.0, -0.5, 0.25, 0.8, 1.0, -1.0, 0.5]
@@ -262,7 +263,7 @@ def bench_train(args) -> dict:
     flags = ["--num-envs", "16", "--n-steps", str(args.n_steps), "--seed", str(args.seed),
              "--scenario", args.scenario, "--total-frames", str(10**9)]  # fmt: skip
     config = resolve_config(build_parser().parse_args(flags))
-    manifest, scenario = load_manifest(config["manifest"]), _scenario(config["scenario"])
+    manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
     rows = []
 
     def evaluate(name, frames, train_wall, actions_of):
@@ -328,12 +329,6 @@ def bench_train(args) -> dict:
         }
     return {"benchmark": "train", "budget_s": args.budget_s, "n_steps": args.n_steps, "rows": rows,
             "summary": summary, "torch_threads": torch.get_num_threads()}  # fmt: skip
-
-
-def _scenario(name):
-    from vecsim.scenario import load_scenario
-
-    return load_scenario(name)
 
 
 def print_train(result: dict) -> None:

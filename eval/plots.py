@@ -43,38 +43,16 @@ def _panels(title: str):
     return plt, fig, axes
 
 
-def plot_responses(series: np.ndarray, names: list[str], sample_hz: float, path: Path) -> None:
-    """series (C, R, T, 3) mrad/s."""
-    plt, fig, axes = _panels("Responses of every configuration to the sequence (classifier input)")
+def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: str, path: Path) -> None:
+    """series (C, R, T, 3) mrad/s, one colour per configuration c; R = 1 draws bold lines."""
+    plt, fig, axes = _panels(title)
     t = (np.arange(series.shape[2]) + 1) / sample_hz
+    style = dict(lw=1.5) if series.shape[1] == 1 else dict(lw=0.7, alpha=0.5)
     for c, name in enumerate(names):
         for r in range(series.shape[1]):
             for k, ax in enumerate(axes):
-                ax.plot(
-                    t,
-                    series[c, r, :, k],
-                    color=f"C{c}",
-                    lw=0.7,
-                    alpha=0.5,
-                    label=name if (r == 0 and k == 0) else None,
-                )
-    for k, ax in enumerate(axes):
-        ax.set_ylabel(f"d omega_{AXES[k]} [mrad/s]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def plot_barycenters(centers: np.ndarray, names: list[str], sample_hz: float, path: Path) -> None:
-    """centers (C, T, 3) mrad/s."""
-    plt, fig, axes = _panels("Soft-DTW barycenters of the configurations")
-    t = (np.arange(centers.shape[1]) + 1) / sample_hz
-    for c, name in enumerate(names):
-        for k, ax in enumerate(axes):
-            ax.plot(t, centers[c, :, k], color=f"C{c}", lw=1.5, label=name if k == 0 else None)
+                label = name if (r == 0 and k == 0) else None
+                ax.plot(t, series[c, r, :, k], color=f"C{c}", label=label, **style)
     for k, ax in enumerate(axes):
         ax.set_ylabel(f"d omega_{AXES[k]} [mrad/s]")
         ax.grid(alpha=0.3)
@@ -107,10 +85,11 @@ def main(argv=None) -> int:
     classifier = torch.load(args.run / "classifier.pt", weights_only=True)
     series, _ = simulate_series(manifest, scenario, sequence, args.realisations, args.seed)
     names = classifier["configurations"]
-    plot_responses(series.numpy(), names, classifier["sample_hz"], out / "responses.png")
-    plot_barycenters(
-        classifier["barycenters"].numpy(), names, classifier["sample_hz"], out / "barycenters.png"
-    )
+    hz = classifier["sample_hz"]
+    title = "Responses of every configuration to the sequence (classifier input)"
+    plot_series(series.numpy(), names, hz, title, out / "responses.png")
+    centers = classifier["barycenters"].numpy()[:, None]
+    plot_series(centers, names, hz, "Soft-DTW barycenters of the configurations", out / "barycenters.png")
     plot_results(
         out, read_metrics(args.run / "metrics.csv"), sequence, manifest.n_thrusters, manifest.n_wheels
     )

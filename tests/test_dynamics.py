@@ -5,7 +5,23 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from vecsim.dynamics import propagate, quat_multiply, rk4_attitude, rotate_to_body
+from vecsim.dynamics import propagate, rk4_attitude, rotate_to_body
+
+
+def quat_multiply(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """Hamilton product of scalar-first quaternions (*S, 4): the reference for rotate_to_body."""
+    pw, px, py, pz = p.unbind(-1)
+    qw, qx, qy, qz = q.unbind(-1)
+    return torch.stack(
+        (
+            pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+        ),
+        dim=-1,
+    )
+
 
 INERTIA = np.array([[1200.0, 40.0, -25.0], [40.0, 2100.0, 60.0], [-25.0, 60.0, 2900.0]])
 

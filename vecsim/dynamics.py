@@ -57,21 +57,6 @@ def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.linalg.cross(*torch.broadcast_tensors(a, b), dim=-1)
 
 
-def quat_multiply(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-    """Hamilton product of scalar-first quaternions (*S, 4)."""
-    pw, px, py, pz = p.unbind(-1)
-    qw, qx, qy, qz = q.unbind(-1)
-    return torch.stack(
-        (
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ),
-        dim=-1,
-    )
-
-
 def quat_times_vector(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """q (x) (0, v) for q (*S, 4) and a vector v (*S, 3): (-q_v . v, q_w v + q_v x v)."""
     w, u = q[..., :1], q[..., 1:]

@@ -16,7 +16,7 @@ setup(
             sources=["vecsim/_softdtw_kernel.c"],
             depends=["vecsim/_softdtw_kernel.h"],
             extra_compile_args=flags,
-            libraries=["m"],
+            libraries=["m", "pthread"],
             optional=True,
         )
     ]

@@ -22,9 +22,20 @@ import torch
 # reverse-communication interface is private, hence the pinned scipy range in pyproject.toml;
 # tests/test_barycenter.py checks this driver against scipy.optimize.minimize itself.
 from scipy.optimize import _lbfgsb
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
-from vecsim.softdtw import soft_dtw
+from vecsim.softdtw import value_and_grad_x
+
+_controller: ThreadpoolController | None = None
+
+
+def _blas_controller() -> ThreadpoolController:
+    """threadpoolctl's view of the loaded BLAS libraries, found once (a search reads
+    /proc/self/maps, which costs more than a small clustering)."""
+    global _controller
+    if _controller is None:
+        _controller = ThreadpoolController()
+    return _controller
 
 
 class _LBFGSB:
@@ -74,6 +85,30 @@ class _LBFGSB:
         self.nfev += 1
 
 
+class _Members:
+    """The (barycenter, member) pairs of m barycenters over X (m, n, T2, d) with weights (m, n),
+    laid out once for the soft-DTW kernel; ``objective`` evaluates any subset of barycenters."""
+
+    def __init__(self, X: torch.Tensor, weights: torch.Tensor):
+        self.owner, member = torch.nonzero(weights, as_tuple=True)  # sorted by owner
+        self.weight = weights[self.owner, member]
+        self.yr = X[self.owner, member].flip(1).permute(1, 2, 0).contiguous()  # (T2, d, pairs)
+        self.m = weights.shape[0]
+
+    def objective(self, Z: torch.Tensor, which: torch.Tensor, gamma: float, backend="auto"):
+        """f (w,) and df/dZ (w, T, d) of the barycenters ``which`` (w,), ascending, at Z (w, T, d)."""
+        row = torch.full((self.m,), -1, dtype=torch.long)
+        row[which] = torch.arange(len(which))
+        pair_row = row[self.owner]
+        pairs = torch.nonzero(pair_row >= 0)[:, 0]
+        pair_row, weight = pair_row[pairs], self.weight[pairs]
+        zt = Z.permute(1, 2, 0).index_select(2, pair_row).contiguous()  # (T, d, pairs)
+        values, grad = value_and_grad_x(zt, self.yr.index_select(2, pairs), gamma, backend)
+        f = torch.zeros(len(which), dtype=Z.dtype).index_add_(0, pair_row, weight * values)
+        g = torch.zeros(*Z.shape[1:], len(which), dtype=Z.dtype).index_add_(2, pair_row, grad * weight)
+        return f, g.permute(2, 0, 1).contiguous()
+
+
 def barycenter_objective(
     Z: torch.Tensor, X: torch.Tensor, weights: torch.Tensor, gamma: float, backend="auto"
 ):
@@ -81,13 +116,7 @@ def barycenter_objective(
 
     Only pairs with a non-zero weight are computed.
     """
-    owner, member = torch.nonzero(weights, as_tuple=True)
-    with torch.enable_grad():  # also inside a caller's no_grad (a collector stepping the env)
-        Z = Z.detach().requires_grad_()
-        values = soft_dtw(Z[owner], X[owner, member], gamma, backend=backend)
-        f = torch.zeros(Z.shape[0], dtype=Z.dtype).index_add(0, owner, weights[owner, member] * values)
-        (grad,) = torch.autograd.grad(f.sum(), Z)
-    return f.detach(), grad
+    return _Members(X, weights).objective(Z, torch.arange(Z.shape[0]), gamma, backend)
 
 
 def softdtw_barycenter(
@@ -134,12 +163,14 @@ def softdtw_barycenter(
     solvers = [_LBFGSB(z, max_iter, tol) for z in init.reshape(m, -1).numpy()]
     # setulb's tiny BLAS calls on a multi-threaded OpenBLAS fight torch's threads for the cores
     # (measured: 10x slower on 2 cores); one BLAS thread is what these 3 x T vectors need.
-    with threadpool_limits(limits=1, user_api="blas"):
+    members = _Members(Xf, wf)
+    with _blas_controller().limit(limits=1, user_api="blas"):
         waiting = [k for k, solver in enumerate(solvers) if solver.wants_evaluation()]
         while waiting:
             Z = torch.as_tensor(np.stack([solvers[k].x for k in waiting])).reshape(len(waiting), *shape)
-            f, grad = barycenter_objective(Z, Xf[waiting], wf[waiting], gamma, backend)
+            f, grad = members.objective(Z, torch.as_tensor(waiting), gamma, backend)
+            f, grad = f.tolist(), grad.reshape(len(waiting), -1).numpy()
             for row, k in enumerate(waiting):
-                solvers[k].tell(float(f[row]), grad[row].reshape(-1).numpy())
+                solvers[k].tell(f[row], grad[row])
             waiting = [k for k in waiting if solvers[k].wants_evaluation()]
     return torch.as_tensor(np.stack([solver.x for solver in solvers])).reshape(init.shape)

@@ -21,15 +21,14 @@ Two implementations of that one algorithm, same layout, same results to round-of
 
 * ``"torch"``: each diagonal is a dozen tensor operations. Runs on any device (the CUDA path).
 * ``"kernel"``: the fused CPU form in ``_softdtw_kernel.c`` (built at install, vectorised over pairs
-  with SIMD exp/log), run on ``torch.get_num_threads()`` threads over chunks of pairs. Several times
-  faster on the CPU; used by default there when it was built.
+  with SIMD exp/log, in cache-sized blocks of pairs), run on ``torch.get_num_threads()`` threads
+  of its own over ranges of pairs. Several times faster on the CPU; used by default there
+  when it was built.
 
 Shapes: x (B, T1, d), y (B, T2, d); values (B,). float32 and float64, CPU and CUDA.
 """
 
 from __future__ import annotations
-
-from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
@@ -39,7 +38,6 @@ except ImportError:  # not compiled on this machine: the torch path serves
     _kernel = None
 
 BACKENDS = ("auto", "torch", "kernel")
-_pool: ThreadPoolExecutor | None = None
 
 # Rows of x handled per diagonal are contiguous slices; "big" stands for +inf at the borders.
 # It is finite so that 0 * big never makes a NaN, and small enough that sums along a path of
@@ -152,28 +150,19 @@ def _backward(xt, yr, rd, gamma):
     return grad_x, grad_yr
 
 
-def _layout(x: torch.Tensor, y: torch.Tensor):
+def to_layout(x: torch.Tensor, y: torch.Tensor):
     """x (B, T1, d) -> (T1, d, B); y (B, T2, d) -> reversed (T2, d, B); both contiguous."""
     return x.permute(1, 2, 0).contiguous(), y.flip(1).permute(1, 2, 0).contiguous()
 
 
-def _threads(fn, jobs: list) -> list:
-    """Run ``fn(*job)`` for every job; on several threads when there are several jobs."""
-    global _pool
-    if len(jobs) == 1:
-        return [fn(*jobs[0])]
-    if _pool is None:
-        _pool = ThreadPoolExecutor(max_workers=max(2, torch.get_num_threads()))
-    return list(_pool.map(lambda job: fn(*job), jobs))
-
-
 def _kernel_forward(xt, yr, gamma, keep):
     t1, d, nb = xt.shape
-    rd = torch.empty((t1 + yr.shape[0] + 1 if keep else 3, t1 + 1, nb), dtype=xt.dtype)
+    t2 = yr.shape[0]
+    rd = torch.empty((t1 + t2 + 1 if keep else 3, t1 + 1, nb), dtype=xt.dtype)
     out = torch.empty(nb, dtype=xt.dtype)
     _kernel.forward(
-        xt.dtype == torch.float64, xt.data_ptr(), yr.data_ptr(), t1, yr.shape[0], d, nb,
-        1.0 / gamma, _big(xt.dtype, t1, yr.shape[0]), rd.data_ptr(), keep, out.data_ptr(),
+        xt.dtype == torch.float64, xt.data_ptr(), yr.data_ptr(), t1, t2, d, nb, 1.0 / gamma,
+        _big(xt.dtype, t1, t2), rd.data_ptr(), keep, out.data_ptr(), torch.get_num_threads(),
     )  # fmt: skip
     return out, (rd if keep else None)
 
@@ -183,10 +172,32 @@ def _kernel_backward(xt, yr, rd, gamma):
     grad_x, grad_yr = torch.zeros_like(xt), torch.zeros_like(yr)
     work = torch.empty((4, t1 + 2, nb), dtype=xt.dtype)
     _kernel.backward(
-        xt.dtype == torch.float64, xt.data_ptr(), yr.data_ptr(), t1, yr.shape[0], d, nb,
-        1.0 / gamma, rd.data_ptr(), grad_x.data_ptr(), grad_yr.data_ptr(), work.data_ptr(),
+        xt.dtype == torch.float64, xt.data_ptr(), yr.data_ptr(), t1, yr.shape[0], d, nb, 1.0 / gamma,
+        rd.data_ptr(), grad_x.data_ptr(), grad_yr.data_ptr(), work.data_ptr(), torch.get_num_threads(),
     )  # fmt: skip
     return grad_x, grad_yr
+
+
+def value_and_grad_x(xt: torch.Tensor, yr: torch.Tensor, gamma: float, backend: str = "auto"):
+    """Values (B,) and their gradients in x (T1, d, B) of pairs given in the layout of
+    ``to_layout``: xt (T1, d, B), yr (T2, d, B) reversed in time.
+
+    The barycenters' form of ``soft_dtw``: the series stay laid out between calls, and the kernel
+    runs forward and backward block by block without storing the whole recursion.
+    """
+    backend = _resolve_backend(backend, xt)
+    if backend == "torch":
+        value, rd = _forward(xt, yr, gamma, keep=True)
+        return value * gamma, _backward(xt, yr, rd, gamma)[0]
+    t1, d, nb = xt.shape
+    t2 = yr.shape[0]
+    value, grad_x, grad_yr = torch.empty(nb, dtype=xt.dtype), torch.zeros_like(xt), torch.zeros_like(yr)
+    _kernel.value_and_grad(
+        xt.dtype == torch.float64, xt.data_ptr(), yr.data_ptr(), t1, t2, d, nb, 1.0 / gamma,
+        _big(xt.dtype, t1, t2), value.data_ptr(), grad_x.data_ptr(), grad_yr.data_ptr(),
+        torch.get_num_threads(),
+    )  # fmt: skip
+    return value * gamma, grad_x
 
 
 def _resolve_backend(backend: str, x: torch.Tensor) -> str:
@@ -212,26 +223,17 @@ class _SoftDTW(torch.autograd.Function):
         if swap:
             x, y = y, x
         keep = any(ctx.needs_input_grad[:2])
-        if backend == "kernel":
-            n_chunks = max(1, min(torch.get_num_threads(), x.shape[0] // 64))
-            chunks = [_layout(a, b) for a, b in zip(x.chunk(n_chunks), y.chunk(n_chunks))]
-            results = _threads(lambda xt, yr: _kernel_forward(xt, yr, gamma, keep), chunks)
-            value = torch.cat([r[0] for r in results])
-            saved = [(xt, yr, rd) for (xt, yr), (_, rd) in zip(chunks, results)]
-        else:
-            xt, yr = _layout(x, y)
-            value, rd = _forward(xt, yr, gamma, keep)
-            saved = [(xt, yr, rd)]
-        ctx.saved = saved if keep else None
+        xt, yr = to_layout(x, y)
+        forward = _kernel_forward if backend == "kernel" else _forward
+        value, rd = forward(xt, yr, gamma, keep)
+        ctx.saved = (xt, yr, rd) if keep else None
         ctx.gamma, ctx.swap, ctx.backend = gamma, swap, backend
         return value * gamma
 
     @staticmethod
     def backward(ctx, grad_output):
-        step = _kernel_backward if ctx.backend == "kernel" else _backward
-        grads = _threads(lambda xt, yr, rd: step(xt, yr, rd, ctx.gamma), ctx.saved)
-        grad_xt = torch.cat([g[0] for g in grads], dim=-1)
-        grad_yr = torch.cat([g[1] for g in grads], dim=-1)
+        backward = _kernel_backward if ctx.backend == "kernel" else _backward
+        grad_xt, grad_yr = backward(*ctx.saved, ctx.gamma)
         scale = grad_output[None, None, :]
         grad_x = (grad_xt * scale).permute(2, 0, 1)
         grad_y = (grad_yr * scale).flip(0).permute(2, 0, 1)

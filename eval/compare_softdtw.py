@@ -1,11 +1,12 @@
 """Our soft-DTW, barycenters and k-means against tslearn on the same inputs: errors and speed.
 
-    python -m eval.compare_softdtw [--json] [--cases random,env,trace] [--max-iter 10] [--threads 2]
+    python -m eval.compare_softdtw [--json] [--cases random,env,trace] [--max-iter 10] [--repeats 2]
+                                   [--threads 2]
 
 For each case: the largest relative error of our distances (cdist), gradients and barycenter
 objective against tslearn's; the adjusted Rand index between tslearn's k-means labels and ours from
 the same initial centers, and the relative inertia difference; tslearn's k-means time, ours, and
-the speed-up. Cases:
+the speed-up (best of ``--repeats`` runs each, taken in turns). Cases:
 
 * ``random``: 30 random walks of 100 x 3, k = 3;
 * ``env``: the environment's workload, 16 independent problems of 30 simulated gyro responses
@@ -50,6 +51,18 @@ def _timed(fn):
     return out, time.perf_counter() - start
 
 
+def _interleaved(first, second, repeats: int):
+    """Results and best times of ``first`` and ``second``, run in turns ``repeats`` times (so that
+    neither always runs right after the other's thread pools)."""
+    best = [float("inf"), float("inf")]
+    results = [None, None]
+    for _ in range(repeats):
+        for k, fn in enumerate((first, second)):
+            results[k], wall = _timed(fn)
+            best[k] = min(best[k], wall)
+    return results, best
+
+
 def _relative(a, b) -> float:
     return float(np.abs(np.asarray(a) - np.asarray(b)).max() / max(np.abs(np.asarray(b)).max(), 1e-300))
 
@@ -69,7 +82,7 @@ def _problems(case: str, rng) -> tuple[np.ndarray, int]:
     raise ValueError(f"unknown case {case!r}; cases are {', '.join(CASES)}")
 
 
-def compare_case(case: str, gamma: float, max_iter: int, seed: int) -> dict:
+def compare_case(case: str, gamma: float, max_iter: int, seed: int, repeats: int = 2) -> dict:
     rng = np.random.default_rng(seed)
     X, k = _problems(case, rng)
     n_problems, n = X.shape[:2]
@@ -100,15 +113,16 @@ def compare_case(case: str, gamma: float, max_iter: int, seed: int) -> dict:
     bar_err = (objective(ours_bar) - objective(ts_bar)) / abs(objective(ts_bar))
     # k-means from the same initial centers, problem by problem for tslearn, batched for us
     init = np.stack([X[p, rng.choice(n, k, replace=False)] for p in range(n_problems)])
-    refs, ts_time = _timed(
+    (refs, ours), (ts_time, our_time) = _interleaved(
         lambda: [
             TimeSeriesKMeans(
                 k, metric="softdtw", max_iter=max_iter, metric_params={"gamma": gamma}, init=init[p]
             ).fit(X[p])
             for p in range(n_problems)
-        ]
+        ],
+        lambda: SoftDTWKMeans(k, gamma=gamma, max_iter=max_iter, init=init).fit_batch(X),
+        repeats,
     )
-    ours, our_time = _timed(lambda: SoftDTWKMeans(k, gamma=gamma, max_iter=max_iter, init=init).fit_batch(X))
     ari = min(adjusted_rand_score(refs[p].labels_, ours.labels_[p]) for p in range(n_problems))
     inertia = max(abs(ours.inertia_[p] - refs[p].inertia_) / refs[p].inertia_ for p in range(n_problems))
     return {
@@ -229,6 +243,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the random case and of the initial centers"
     )
+    parser.add_argument(
+        "--repeats", type=int, default=2,
+        help="k-means runs per side, taken in turns; the best time of each is kept (default 2)",
+    )  # fmt: skip
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
     parser.add_argument("--no-kernels", action="store_true", help="skip the cells-per-second measurement")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -242,10 +260,13 @@ def main(argv=None) -> int:
     if unknown:
         print(f"error: unknown case(s) {unknown}; cases are {', '.join(CASES)}", file=sys.stderr)
         return 2
+    if args.repeats < 1:
+        print(f"error: --repeats must be at least 1, got {args.repeats}", file=sys.stderr)
+        return 2
     torch.set_num_threads(args.threads)
     result = {
         "torch_threads": torch.get_num_threads(),
-        "cases": [compare_case(c, args.gamma, args.max_iter, args.seed) for c in cases],
+        "cases": [compare_case(c, args.gamma, args.max_iter, args.seed, args.repeats) for c in cases],
         "kernels": None if args.no_kernels else kernel_rates(gamma=args.gamma),
     }
     if args.json:

@@ -6,7 +6,7 @@ from eval.compare_softdtw import kernel_rates, main
 
 
 def test_compare_random_case(capsys):
-    assert main(["--cases", "random", "--max-iter", "2", "--no-kernels", "--json"]) == 0
+    assert main(["--cases", "random", "--max-iter", "2", "--repeats", "1", "--no-kernels", "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)["cases"]
     assert row["case"] == "random" and row["shape"] == [1, 30, 100, 3]
     assert row["dist_rel_err"] < 1e-10 and row["grad_rel_err"] < 1e-8
@@ -30,3 +30,8 @@ def test_kernel_rates_columns():
 def test_unknown_case_is_refused(capsys):
     assert main(["--cases", "nope"]) == 2
     assert "unknown case(s) ['nope']" in capsys.readouterr().err
+
+
+def test_zero_repeats_is_refused(capsys):
+    assert main(["--cases", "random", "--repeats", "0"]) == 2
+    assert "--repeats must be at least 1, got 0" in capsys.readouterr().err

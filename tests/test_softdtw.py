@@ -114,6 +114,29 @@ def test_float32_and_backends_agree():
         assert relative(single.double().numpy(), reference.numpy()) < 1e-4
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_value_and_grad_x_equals_autograd_at_any_thread_count(backend):
+    """The barycenters' laid-out entry point against soft_dtw's autograd, over a batch of several
+    kernel blocks with a partial last one, split over 1 and 2 threads."""
+    g = torch.Generator().manual_seed(6)
+    x = torch.randn(150, 20, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    y = torch.randn(150, 26, 3, generator=g, dtype=torch.float64)
+    values = soft_dtw(x, y, 0.1, backend=backend)
+    (grad,) = torch.autograd.grad(values.sum(), x)
+    threads = torch.get_num_threads()
+    try:
+        results = []
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            results.append(softdtw.value_and_grad_x(*softdtw.to_layout(x.detach(), y), 0.1, backend))
+    finally:
+        torch.set_num_threads(threads)
+    for v, gx in results:
+        assert relative(v.numpy(), values.detach().numpy()) < 1e-12
+        assert relative(gx.permute(2, 0, 1).numpy(), grad.numpy()) < 1e-12
+    assert torch.equal(results[0][0], results[1][0]) and torch.equal(results[0][1], results[1][1])
+
+
 def test_bad_input_is_named():
     x = torch.zeros(2, 5, 3)
     with pytest.raises(ValueError, match=r"shape \(B, T, d\)"):

@@ -3,12 +3,12 @@
  * The fused form of the recursion in vecsim/softdtw.py: same layout, same algorithm, but each
  * cell of B pairs is a few SIMD instructions instead of a dozen tensor operations. Buffers are
  * passed as raw addresses (tensor.data_ptr()) of contiguous tensors that the caller allocated
- * and keeps alive; a call splits its pairs over POSIX threads of its own, without the GIL. Built with -O3 -ffast-math; exp and log are inline polynomials (in the header) so the
+ * and keeps alive; a call splits its pairs over POSIX threads of its own, without the GIL.
+ * Built with -O3 -ffast-math; exp and log are inline polynomials (in the header) so that the
  * cell loops vectorise whole; the borders are large finite numbers, never inf, so fast-math's
  * finite-math assumption holds. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
-#include <math.h>
 #include <stdint.h>
 #include <pthread.h>
 #include <stdlib.h>
@@ -16,14 +16,16 @@
 #include <xmmintrin.h>
 #endif
 
-/* EXP_FLOOR: exponents are clamped from below there (the borders and far-apart pairs give any
- * negative number down to -1e300). Below it exp() is zero to the type's precision in every sum
- * it enters (1 + exp(-700) == 1 in double), and above it the inline exp stays a normal number. */
 /* Pairs are run in blocks of BLOCK: one block's recursion rows, series and scratch stay in the
- * core's L1 and L2 caches, where a whole wide batch would stream through memory. */
+ * core's L1 and L2 caches, where a whole wide batch would stream through memory
+ * (CFLAGS=-DBLOCK=n builds another size; 16 to 128 measured alike on the env workload). */
 #ifndef BLOCK
 #define BLOCK 64
 #endif
+
+/* EXP_FLOOR: exponents are clamped from below there (the borders and far-apart pairs give any
+ * negative number down to -1e300). Below it exp() is zero to the type's precision in every sum
+ * it enters (1 + exp(-700) == 1 in double), and above it the inline exp stays a normal number. */
 
 #define REAL double
 #define SFX(name) name##_f64

@@ -97,13 +97,16 @@ class _Members:
 
     def objective(self, Z: torch.Tensor, which: torch.Tensor, gamma: float, backend="auto"):
         """f (w,) and df/dZ (w, T, d) of the barycenters ``which`` (w,), ascending, at Z (w, T, d)."""
-        row = torch.full((self.m,), -1, dtype=torch.long)
-        row[which] = torch.arange(len(which))
-        pair_row = row[self.owner]
-        pairs = torch.nonzero(pair_row >= 0)[:, 0]
-        pair_row, weight = pair_row[pairs], self.weight[pairs]
+        if len(which) == self.m:  # every barycenter, as in the first rounds: no selection
+            pair_row, weight, yr = self.owner, self.weight, self.yr
+        else:
+            row = torch.full((self.m,), -1, dtype=torch.long)
+            row[which] = torch.arange(len(which))
+            pair_row = row[self.owner]
+            pairs = torch.nonzero(pair_row >= 0)[:, 0]
+            pair_row, weight, yr = pair_row[pairs], self.weight[pairs], self.yr.index_select(2, pairs)
         zt = Z.permute(1, 2, 0).index_select(2, pair_row).contiguous()  # (T, d, pairs)
-        values, grad = value_and_grad_x(zt, self.yr.index_select(2, pairs), gamma, backend)
+        values, grad = value_and_grad_x(zt, yr, gamma, backend)
         f = torch.zeros(len(which), dtype=Z.dtype).index_add_(0, pair_row, weight * values)
         g = torch.zeros(*Z.shape[1:], len(which), dtype=Z.dtype).index_add_(2, pair_row, grad * weight)
         return f, g.permute(2, 0, 1).contiguous()

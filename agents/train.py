@@ -19,6 +19,14 @@ per-environment convention), and every rollout starts from freshly reset environ
 this changes nothing but makes every update boundary a clean restart point). ``--resume`` restores
 the networks, the optimiser, torch's and every environment's random streams, so a resumed run
 continues with the same numbers as one never interrupted.
+
+``--num-collectors N > 1`` splits the environments over N worker processes (TorchRL's
+multi-process ``Collector``, synchronous, rollouts concatenated along the environment axis).
+Worker k holds environments k E / N to (k + 1) E / N - 1, which draw the same noise as in one
+process; its policy samples come from its own torch stream, seeded from (seed, k). Those streams
+live in the workers, so a checkpoint cannot hold them. A resumed run re-seeds the workers from
+(seed, update): the same seed and resume points give the same numbers, but these differ from an
+uninterrupted run's.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import functools
 import json
 import logging
 import os
@@ -36,6 +45,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torchrl.collectors import Collector
+from torchrl.weight_update import SharedMemWeightSyncScheme
 from tqdm import tqdm
 
 from agents.classifier import fit_classifier
@@ -101,8 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--num-collectors", type=int, default=1,
-        help="collector processes (TorchRL's multi-process Collector); 1 collects in this process. "
-        "Beyond one machine, TorchRL's distributed collectors are the path (docs/TRAINING.md)",
+        help="collector processes (TorchRL's multi-process Collector, synchronous); 1 collects in "
+        "this process, N splits --num-envs over N workers. Beyond one machine, TorchRL's distributed "
+        "collectors are the path (docs/TRAINING.md)",
     )  # fmt: skip
     parser.add_argument(
         "--eval-envs", type=int, default=8, help="environments that score the final sequence (default 8)"
@@ -149,6 +160,10 @@ def resolve_config(args) -> dict:
     for key, value in positive.items():
         if value < 1:
             raise ValueError(f"--{key} must be >= 1, got {value}")
+    if args.num_envs % args.num_collectors:
+        raise ValueError(
+            f"--num-envs {args.num_envs} must split evenly over --num-collectors {args.num_collectors}"
+        )
     return {
         "scenario": scenario.source,
         "manifest": manifest.source,
@@ -177,9 +192,11 @@ def _set_kmeans_state(rs: np.random.RandomState, state: list) -> None:
 
 
 def save_checkpoint(
-    path: Path, update: int, frames: int, modules: dict, core: DeployerCore, config: dict
+    path: Path, update: int, frames: int, modules: dict, core: DeployerCore | None, config: dict
 ) -> None:
-    """Write the checkpoint to a temporary file, then rename it over the old one (atomic)."""
+    """Write the checkpoint to a temporary file, then rename it over the old one (atomic).
+    ``core``: the in-process environments, whose random streams are saved; None when they live in
+    collector workers."""
     state = {
         "format": CHECKPOINT_FORMAT,
         "update": update,
@@ -189,8 +206,8 @@ def save_checkpoint(
         "critic": modules["critic"].state_dict(),
         "optimizer": modules["optimizer"].state_dict(),
         "torch_rng": torch.get_rng_state(),
-        "env_rng": [g.get_state() for g in core._generators],
-        "kmeans_rng": [_kmeans_state(rs) for rs in core._kmeans_streams],
+        "env_rng": [g.get_state() for g in core._generators] if core is not None else [],
+        "kmeans_rng": [_kmeans_state(rs) for rs in core._kmeans_streams] if core is not None else [],
     }
     tmp = path.with_suffix(".tmp")
     torch.save(state, tmp)
@@ -337,6 +354,39 @@ def plot_results(out: Path, rows: list[dict], sequence: Sequence, n_thr: int, n_
 
 
 # ---------------------------------------------------------------------------------------- training
+def _worker_envs(
+    manifest: str, scenario: str, num_envs: int, seed: int, first_env: int, device: str, sample_seed: int
+) -> DeployerEnv:
+    """One collector worker's environments; runs in the worker, where it also seeds the torch
+    stream that the worker's policy samples from."""
+    torch.manual_seed(sample_seed)
+    return DeployerEnv(num_envs, manifest, scenario, seed=seed, device=device, first_env=first_env)
+
+
+def make_collector(
+    config: dict, env: DeployerEnv, actor, frames_per_batch: int, total_frames: int, update: int
+):
+    """TorchRL's collector: in this process over ``env`` for one collector, else synchronous worker
+    processes, each over its share of the environments, seeded from (seed, update) (module
+    docstring); their rollouts are concatenated along the environment axis, as one process gives."""
+    n = config["num_collectors"]
+    common = dict(frames_per_batch=frames_per_batch, total_frames=total_frames, reset_at_each_iter=True,
+                  device=config["device"])  # fmt: skip
+    if n == 1:
+        return Collector(env, actor, auto_register_policy_transforms=False, **common)
+    seed, per = config["seed"] + 1_000_003 * update, config["num_envs"] // n
+    makers = [
+        functools.partial(_worker_envs, config["manifest"], config["scenario"], per, seed, k * per,
+                          config["device"], seed * 1009 + k)
+        for k in range(n)
+    ]  # fmt: skip
+    threads = torch.get_num_threads()
+    # atomic: workers copy the weights when told (after each update), never a half-updated network
+    sync = {"policy": SharedMemWeightSyncScheme(atomic=True)}
+    return Collector(makers, actor, num_collectors=n, sync=True, cat_results=0, num_threads=threads,
+                     num_sub_threads=max(1, threads // n), weight_sync_schemes=sync, **common)  # fmt: skip
+
+
 def train(
     config: dict,
     out: Path,
@@ -352,7 +402,10 @@ def train(
     ppo = PPOConfig(**config["ppo"])
     manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
     torch.manual_seed(config["seed"])
-    env = DeployerEnv(config["num_envs"], manifest, scenario, seed=config["seed"], device=config["device"])
+    local = config["num_collectors"] == 1  # else the environments live in collector workers
+    env = DeployerEnv(  # with collector workers, only its specs are used here
+        config["num_envs"] if local else 1, manifest, scenario, seed=config["seed"], device=config["device"]
+    )
     obs_dim, act_dim = 1, env.action_spec.shape[-1]
     actor, critic = make_actor(obs_dim, act_dim, ppo), make_critic(obs_dim, ppo)
     loss, advantage = make_loss(actor, critic, ppo), make_advantage(critic, ppo)
@@ -375,22 +428,22 @@ def train(
     if stop_after is not None:
         remaining = min(remaining, stop_after - update)
     if remaining > 0:
-        collector = Collector(
-            env, actor, frames_per_batch=frames_per_batch, total_frames=remaining * frames_per_batch,
-            reset_at_each_iter=True, device=config["device"], auto_register_policy_transforms=False,
-        )  # fmt: skip
+        collector = make_collector(config, env, actor, frames_per_batch, remaining * frames_per_batch, update)
         # restore the random streams after the collector's own first reset (module docstring)
         if state is not None:
             torch.set_rng_state(state["torch_rng"])
-            for g, s in zip(env.core._generators, state["env_rng"]):
-                g.set_state(s)
-            for rs, s in zip(env.core._kmeans_streams, state["kmeans_rng"]):
-                _set_kmeans_state(rs, s)
+            if local:
+                for g, s in zip(env.core._generators, state["env_rng"]):
+                    g.set_state(s)
+                for rs, s in zip(env.core._kmeans_streams, state["kmeans_rng"]):
+                    _set_kmeans_state(rs, s)
         writer = _tensorboard(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
         for batch in collector:
             stats = episode_stats(batch)
             losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
+            if not local:
+                collector.update_policy_weights_()
             update += 1
             frames += batch.numel()
             row = {"update": update, "frames": frames, **stats, **losses}
@@ -403,7 +456,8 @@ def train(
             bar.set_postfix(reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
                             fuel=f"{stats['mean_thruster_cost']:.3f}")  # fmt: skip
             if update % config["checkpoint_every"] == 0 or update == total_updates:
-                save_checkpoint(out / "checkpoint.pt", update, frames, modules, env.core, config)
+                core = env.core if local else None
+                save_checkpoint(out / "checkpoint.pt", update, frames, modules, core, config)
             if on_update is not None and on_update(update, frames, policy_net(actor)):
                 break
         bar.close()
@@ -456,10 +510,6 @@ def main(argv=None) -> int:
         config = resolve_config(args)
         if args.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"--device {args.device}: CUDA is not available on this machine")
-        if args.num_collectors != 1:
-            raise ValueError(
-                "--num-collectors > 1 is not supported yet: the batched environment already uses both cores"
-            )
         start = time.perf_counter()
         summary = train(config, args.out, resume=args.resume, progress=not args.no_progress)
     except (ManifestError, ScenarioError, CheckpointError, ValueError) as err:

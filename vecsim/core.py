@@ -67,11 +67,20 @@ def action_bounds(manifest: Manifest) -> tuple[torch.Tensor, torch.Tensor]:
 class DeployerCore:
     """Batched episodes of ``num_envs`` deployer environments (see the module docstring).
 
-    ``seed`` fixes every draw: environment e uses generators seeded from (seed, e). The simulation
-    runs on ``device`` in float64; clustering runs on the CPU.
+    ``seed`` fixes every draw: environment e uses generators seeded from (seed, first_env + e), so
+    a batch split over processes (``first_env`` of each part) draws what the whole batch would. The
+    simulation runs on ``device`` in float64; clustering runs on the CPU.
     """
 
-    def __init__(self, manifest: Manifest, scenario: Scenario, num_envs: int, seed: int = 0, device="cpu"):
+    def __init__(
+        self,
+        manifest: Manifest,
+        scenario: Scenario,
+        num_envs: int,
+        seed: int = 0,
+        device="cpu",
+        first_env: int = 0,
+    ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.manifest, self.scenario, self.num_envs = manifest, scenario, num_envs
@@ -112,16 +121,16 @@ class DeployerCore:
             manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
         )
         self._thruster_norm = manifest.n_thrusters * sim.slot_duration
+        self.first_env = int(first_env)
         self.seed(seed)
 
     # ------------------------------------------------------------------ seeding and reset
     def seed(self, seed: int) -> None:
         """Re-seed every environment; the next reset of environment e starts its stream anew."""
         self._seed = int(seed)
-        self._generators = [
-            torch.Generator().manual_seed(self._seed * 100_003 + e) for e in range(self.num_envs)
-        ]
-        self._kmeans_streams = [np.random.RandomState([self._seed, e]) for e in range(self.num_envs)]
+        ids = range(self.first_env, self.first_env + self.num_envs)
+        self._generators = [torch.Generator().manual_seed(self._seed * 100_003 + e) for e in ids]
+        self._kmeans_streams = [np.random.RandomState([self._seed, e]) for e in ids]
         shape = (self.num_envs, self.n_configs, self.n_real)
         self.realisation = draw_realisation(self.manifest, shape, None, device=self.device)
         self.plant = Plant.build(self.manifest, self._inertia, self.realisation)

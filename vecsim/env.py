@@ -32,7 +32,8 @@ TERMS = ("f1", "thruster_cost", "wheel_cost", "step_cost")
 
 class DeployerEnv(EnvBase):
     """Batched deployer environment (module docstring). ``manifest`` and ``scenario``: objects,
-    files or shipped names."""
+    files or shipped names. ``first_env``: where this batch starts in a larger one split over
+    processes; environment e draws the random numbers of environment first_env + e."""
 
     batch_locked = True
 
@@ -43,11 +44,12 @@ class DeployerEnv(EnvBase):
         scenario: Scenario | str = "speed",
         seed: int = 0,
         device="cpu",
+        first_env: int = 0,
     ):
         manifest = load_manifest(manifest) if not isinstance(manifest, Manifest) else manifest
         scenario = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.core = DeployerCore(manifest, scenario, num_envs, seed=seed, device=device)
+        self.core = DeployerCore(manifest, scenario, num_envs, seed=seed, device=device, first_env=first_env)
         shape = (num_envs, 1)
         low, high = action_bounds(manifest)
         n_act = low.numel()

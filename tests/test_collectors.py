@@ -1,0 +1,72 @@
+"""--num-collectors > 1: environments split over TorchRL worker processes."""
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import step_mdp
+
+from agents.ppo import PPOConfig, make_actor
+from agents.train import build_parser, main, make_collector, policy_net, read_metrics, resolve_config, train
+from vecsim.env import DeployerEnv
+
+
+def test_a_split_batch_draws_the_noise_of_the_whole():
+    """Environments 2 and 3 of a batch of 4 give the same responses in a batch of their own that
+    starts at first_env = 2 (what collector worker 1 of 2 holds)."""
+    whole, part = DeployerEnv(4, seed=3), DeployerEnv(2, seed=3, first_env=2)
+    action = torch.rand(4, whole.action_spec.shape[-1], generator=torch.Generator().manual_seed(0))
+    td_whole, td_part = whole.reset(), part.reset()
+    for _ in range(2):
+        td_whole = whole.step(td_whole.set("action", action))
+        td_part = part.step(td_part.set("action", action[2:]))
+        assert torch.equal(td_whole["next", "f1"][2:], td_part["next", "f1"])
+        td_whole, td_part = step_mdp(td_whole), step_mdp(td_part)
+    assert torch.equal(whole.core.response[2:], part.core.response)
+
+
+def tiny(out, extra=()):
+    sizes = ["--num-envs", "4", "--num-collectors", "2", "--total-frames", "48", "--n-steps", "4"]
+    rest = ["--batch-size", "8", "--n-epochs", "2", "--eval-envs", "2", "--no-progress"]
+    return [*sizes, *rest, "--out", str(out), *extra]
+
+
+def test_environments_must_split_evenly(capsys):
+    assert main(["--num-envs", "3", "--num-collectors", "2", "--no-progress"]) == 2
+    assert "--num-envs 3 must split evenly over --num-collectors 2" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_workers_collect_with_the_weights_of_the_last_update(tmp_path):
+    config = resolve_config(build_parser().parse_args(tiny(tmp_path)))
+    actor = make_actor(1, DeployerEnv(1).action_spec.shape[-1], PPOConfig(**config["ppo"]))
+    collector = make_collector(config, DeployerEnv(1), actor, 16, 32, update=0)
+    try:
+        batches = iter(collector)
+        first = next(batches)
+        with torch.no_grad():
+            policy_net(actor)[0][-1].bias.add_(0.5)  # an "update" the workers must see
+        collector.update_policy_weights_()
+        second = next(batches)
+    finally:
+        collector.shutdown()
+    assert first.shape == second.shape == (4, 4)  # environments x steps, as one process gives
+    with torch.no_grad():
+        loc, _ = policy_net(actor)(second["observation"])
+    torch.testing.assert_close(second["loc"], loc, rtol=0, atol=1e-6)
+    assert not torch.allclose(first["loc"][:, 0], loc[:, 0])
+
+
+@pytest.mark.slow
+def test_two_collectors_train_reproducibly_and_resume(tmp_path):
+    assert main(tiny(tmp_path / "a")) == 0
+    assert main(tiny(tmp_path / "b")) == 0
+    rows = read_metrics(tmp_path / "a" / "metrics.csv")
+    assert len(rows) == 3 and rows[-1]["frames"] == 48
+    np.testing.assert_equal(rows, read_metrics(tmp_path / "b" / "metrics.csv"))
+    config = resolve_config(build_parser().parse_args(tiny(tmp_path / "c")))
+    assert train(config, tmp_path / "c", progress=False, stop_after=1)["update"] == 1
+    resumed = train(config, tmp_path / "c", resume=True, progress=False)
+    assert resumed["finished"] and resumed["update"] == 3
+    resumed_rows = read_metrics(tmp_path / "c" / "metrics.csv")
+    np.testing.assert_equal(resumed_rows[0], rows[0])  # the update before the kill is the same run
+    assert [r["update"] for r in resumed_rows] == [1, 2, 3]

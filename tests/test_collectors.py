@@ -24,6 +24,11 @@ def test_a_split_batch_draws_the_noise_of_the_whole():
     assert torch.equal(whole.core.response[2:], part.core.response)
 
 
+def test_negative_first_env_is_named():
+    with pytest.raises(ValueError, match="first_env must be >= 0, got -2"):
+        DeployerEnv(2, first_env=-2)
+
+
 def tiny(out, extra=()):
     sizes = ["--num-envs", "4", "--num-collectors", "2", "--total-frames", "48", "--n-steps", "4"]
     rest = ["--batch-size", "8", "--n-epochs", "2", "--eval-envs", "2", "--no-progress"]

@@ -83,6 +83,8 @@ class DeployerCore:
     ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if first_env < 0:
+            raise ValueError(f"first_env must be >= 0, got {first_env}")
         self.manifest, self.scenario, self.num_envs = manifest, scenario, num_envs
         self.device = torch.device(device)
         stages = scenario.episode.stages or tuple(range(len(manifest.configurations)))

@@ -18,7 +18,8 @@ per-environment convention), and every rollout starts from freshly reset environ
 ``reset_at_each_iter``; episodes are at most ``max_slots`` = 10 steps, so at Table 1's 2048 steps
 this changes nothing but makes every update boundary a clean restart point). ``--resume`` restores
 the networks, the optimiser, torch's and every environment's random streams, so a resumed run
-continues with the same numbers as one never interrupted.
+continues with the same numbers as one never interrupted. Only ``--total-frames`` may differ on
+resuming: a larger one extends a finished run.
 
 ``--num-collectors N > 1`` splits the environments over N worker processes (TorchRL's
 multi-process ``Collector``, synchronous, rollouts concatenated along the environment axis).
@@ -105,7 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--out", type=Path, default=Path("runs/train"), help="output folder (default runs/train)"
     )
-    parser.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from OUT/checkpoint.pt, with the same flags; a larger --total-frames extends "
+        "a finished run",
+    )
     parser.add_argument(
         "--checkpoint-every", type=int, default=1, help="updates between checkpoints (default 1)"
     )
@@ -232,10 +238,18 @@ def load_checkpoint(path: Path, config: dict) -> dict:
             f"(format {state.get('format') if isinstance(state, dict) else None})"
         )
     saved = json.loads(state["config"])
-    if saved != config:
-        changed = sorted(k for k in set(saved) | set(config) if saved.get(k) != config.get(k))
+    # total_frames only says when to stop (the learning rate is constant), so a run may be extended
+    changed = sorted(
+        k for k in set(saved) | set(config) if k != "total_frames" and saved.get(k) != config.get(k)
+    )
+    if changed:
         raise CheckpointError(
             f"{path}: saved with other settings ({', '.join(changed)}); resume with the same flags"
+        )
+    if config["total_frames"] < state["frames"]:
+        raise CheckpointError(
+            f"{path}: --total-frames {config['total_frames']} is below the {state['frames']} frames "
+            "this checkpoint has trained; give at least that many"
         )
     return state
 

@@ -220,6 +220,24 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
 
 
 @pytest.mark.slow
+def test_finished_run_extended_equals_longer_run(tmp_path):
+    """A finished run resumed with a larger --total-frames goes on as a run given that many from
+    the start; a --total-frames below what the checkpoint has trained is refused."""
+    short = resolve_config(build_parser().parse_args(tiny_args(tmp_path / "a", ["--total-frames", "16"])))
+    assert train(short, tmp_path / "a", progress=False)["finished"]
+    longer = resolve_config(build_parser().parse_args(tiny_args(tmp_path / "a")))
+    extended = train(longer, tmp_path / "a", resume=True, progress=False)
+    whole = train(longer, tmp_path / "b", progress=False)
+    assert extended == whole and extended["frames"] == 24
+    np.testing.assert_equal(
+        read_metrics(tmp_path / "a" / "metrics.csv"), read_metrics(tmp_path / "b" / "metrics.csv")
+    )
+    fewer = resolve_config(build_parser().parse_args(tiny_args(tmp_path / "a", ["--total-frames", "8"])))
+    with pytest.raises(CheckpointError, match="--total-frames 8 is below the 24 frames"):
+        load_checkpoint(tmp_path / "a" / "checkpoint.pt", fewer)
+
+
+@pytest.mark.slow
 def test_killed_run_resumes(tmp_path):
     """SIGKILL the training command after its first checkpoint, resume it, compare with a run
     never interrupted."""

@@ -72,6 +72,7 @@ METRICS = [
     "mean_episode_slots", "mean_thruster_cost", "mean_wheel_cost", "loss_objective", "loss_critic",
     "loss_entropy", "clip_fraction",
 ]  # fmt: skip
+COUNTS = ("update", "frames", "episodes")  # the integer columns of metrics.csv
 PPO_FLAGS = {
     f.name: f.type
     for f in dataclasses.fields(PPOConfig)
@@ -286,7 +287,9 @@ def read_metrics(path: Path) -> list[dict]:
     if not path.exists():
         return []
     with open(path, newline="") as handle:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+        rows = list(csv.DictReader(handle))
+    # counts stay integers, so a resumed run rewrites its earlier rows as they were written
+    return [{k: int(float(v)) if k in COUNTS else float(v) for k, v in row.items()} for row in rows]
 
 
 def write_metrics(path: Path, rows: list[dict]) -> None:

@@ -229,9 +229,8 @@ def test_finished_run_extended_equals_longer_run(tmp_path):
     extended = train(longer, tmp_path / "a", resume=True, progress=False)
     whole = train(longer, tmp_path / "b", progress=False)
     assert extended == whole and extended["frames"] == 24
-    np.testing.assert_equal(
-        read_metrics(tmp_path / "a" / "metrics.csv"), read_metrics(tmp_path / "b" / "metrics.csv")
-    )
+    # the same file, byte for byte: the extension rewrote the earlier rows as they were written
+    assert (tmp_path / "a" / "metrics.csv").read_text() == (tmp_path / "b" / "metrics.csv").read_text()
     fewer = resolve_config(build_parser().parse_args(tiny_args(tmp_path / "a", ["--total-frames", "8"])))
     with pytest.raises(CheckpointError, match="--total-frames 8 is below the 24 frames"):
         load_checkpoint(tmp_path / "a" / "checkpoint.pt", fewer)

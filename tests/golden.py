@@ -1,0 +1,168 @@
+"""Seed-fixed outputs of every command, recorded so that a refactor can show it changed nothing.
+
+``produce(workdir)`` runs a small seeded training and the commands that read a run (identify,
+robustness, baselines), steps the environments of both shipped manifests with fixed actions, and
+returns what they wrote or printed: numbers as exact floats, files as text. Timings are left out;
+the benchmarks' JSON outputs are kept as their field names only.
+
+    python -m tests.golden --write     # record tests/data/golden.json from the current code
+
+``tests/test_golden.py`` compares a fresh ``produce`` with the recorded file. When a change is
+meant to move numbers (a defect fixed), re-record and say in the commit which numbers moved.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+GOLDEN = Path(__file__).parent / "data" / "golden.json"
+SEQUENCE = Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json"
+TRAIN_FLAGS = ["--num-envs", "4", "--n-steps", "4", "--total-frames", "32", "--batch-size", "8",
+               "--eval-envs", "2", "--seed", "0", "--no-progress"]  # fmt: skip
+
+
+def _run(main, argv) -> str:
+    """Run a command's ``main(argv)`` in this process; its stdout (it must exit 0)."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(argv)
+    if code != 0:
+        raise RuntimeError(f"{argv} exited {code}")
+    return out.getvalue()
+
+
+def _keys(value):
+    """The field names of a JSON value, nested; lists by their first element."""
+    if isinstance(value, dict):
+        return {k: _keys(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_keys(value[0])] if value else []
+    return None
+
+
+def _gym_rollout(manifest: str, scenario: str, steps: int, seed: int) -> list[dict]:
+    import gymnasium as gym
+
+    from vecsim.gym_env import DeployerGymEnv
+
+    env = DeployerGymEnv(manifest=manifest, scenario=scenario, seed=seed)
+    env.reset(seed=seed)
+    space = env.action_space
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        action = rng.uniform(space.low, space.high).astype(np.float32)
+        _, reward, terminated, truncated, info = env.step(action)
+        out.append({"reward": reward, "terminated": terminated, "truncated": truncated,
+                    **{k: info[k] for k in ("f1", "thruster_cost", "wheel_cost")}})  # fmt: skip
+        if terminated or truncated:
+            env.reset()
+    assert isinstance(space, gym.spaces.Box)
+    return out
+
+
+def _batched_rollout(manifest: str, steps: int, seed: int) -> list[dict]:
+    from vecsim.env import DeployerEnv
+
+    env = DeployerEnv(num_envs=3, manifest=manifest, scenario="fuel", seed=seed)
+    g = torch.Generator().manual_seed(seed)
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    td = env.reset()
+    out = []
+    for _ in range(steps):
+        td["action"] = low + (high - low) * torch.rand(low.shape, generator=g)
+        step, td = env.step_and_maybe_reset(td)
+        out.append({k: step["next", k].reshape(-1).tolist() for k in ("reward", "f1", "done")})
+    return out
+
+
+def _classifier_summary(path: Path) -> dict:
+    c = torch.load(path, weights_only=True)
+    centers = torch.as_tensor(c["barycenters"])
+    return {"configurations": list(c["configurations"]), "threshold": float(c["threshold"]),
+            "barycenter_sum": float(centers.sum()), "barycenter_abs_sum": float(centers.abs().sum()),
+            "shape": list(centers.shape)}  # fmt: skip
+
+
+def produce(workdir: Path) -> dict:
+    from agents.train import main as train
+    from eval.baselines import main as baselines
+    from eval.identify import main as identify
+    from eval.robustness import main as robustness
+    from vecsim.simulate import main as simulate
+
+    try:  # the peers and benchmarks moved under eval/bench/
+        from eval.bench.compare_softdtw import main as compare
+        from eval.bench.throughput import main as bench
+    except ImportError:
+        from eval.bench import main as bench
+        from eval.compare_softdtw import main as compare
+
+    workdir = Path(workdir)
+    run = workdir / "run"
+    result = {}
+    printed = _run(train, TRAIN_FLAGS + ["--out", str(run)])
+    result["train_summary_line"] = printed.splitlines()[-1]
+    result["metrics_csv"] = (run / "metrics.csv").read_text()
+    result["best_sequence"] = json.loads((run / "best_sequence.json").read_text())
+    summary = json.loads((run / "summary.json").read_text())
+    result["summary"] = summary
+    result["classifier"] = _classifier_summary(run / "classifier.pt")
+
+    for stage in (0, 2):
+        npz = workdir / f"stage{stage}.npz"
+        _run(simulate, ["--manifest", "deployer", "--stage", str(stage), "--sequence",
+                        str(run / "best_sequence.json"), "--realisations", "2", "--seed", str(7 + stage),
+                        "--out", str(npz)])  # fmt: skip
+        result[f"classify_stage{stage}"] = json.loads(
+            _run(identify, ["classify", "--run", str(run), "--telemetry", str(npz), "--json"])
+        )
+    duration = str(sum(slot["duration"] for slot in result["best_sequence"]))
+    fitted = workdir / "fitted.pt"
+    _run(identify, ["fit", "--telemetry", str(workdir / "stage0.npz"), str(workdir / "stage2.npz"),
+                    "--labels", "full", "empty", "--duration", duration, "--out", str(fitted)])  # fmt: skip
+    result["fitted_classifier"] = _classifier_summary(fitted)
+
+    _run(robustness, ["--run", str(run), "--multipliers", "1,3", "--seeds", "1"])
+    with open(run / "robustness.csv", newline="") as handle:
+        result["robustness"] = list(csv.DictReader(handle))
+    result["baselines"] = json.loads(
+        _run(baselines, ["--run", str(run), "--budget-steps", "12", "--population", "3", "--evals", "1",
+                         "--json"])
+    )  # fmt: skip
+
+    result["gym_deployer_speed"] = _gym_rollout("deployer", "speed", 6, seed=3)
+    result["batched_deployer6_fuel"] = _batched_rollout("deployer6", 3, seed=1)
+
+    comparison = json.loads(_run(compare, ["--cases", "random", "--no-kernels", "--json", "--repeats", "1"]))
+    case = comparison["cases"][0]
+    result["compare_random"] = {k: case[k] for k in ("dist_rel_err", "grad_rel_err", "min_ari",
+                                                      "barycenter_objective_rel_diff", "max_inertia_rel_diff")}  # fmt: skip
+    result["compare_fields"] = _keys(comparison)
+    sim = json.loads(_run(bench, ["sim", "--batches", "2", "--seconds", "0.5", "--repeats", "1",
+                                  "--numpy-batch", "1", "--json"]))  # fmt: skip
+    result["bench_sim_fields"] = _keys(sim)
+    env = json.loads(_run(bench, ["env", "--num-envs", "2", "--steps", "1", "--json"]))
+    result["bench_env_fields"] = _keys(env)
+    return result
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    if sys.argv[1:] != ["--write"]:
+        sys.exit("usage: python -m tests.golden --write")
+    torch.set_num_threads(2)
+    with tempfile.TemporaryDirectory() as tmp:
+        data = produce(Path(tmp))
+    GOLDEN.parent.mkdir(exist_ok=True)
+    GOLDEN.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    print(f"-> {GOLDEN}")

@@ -1,6 +1,6 @@
 """PPO from TorchRL parts, set up to behave as Stable-Baselines3's PPO with the paper's Table 1.
 
-Every setting is in ``PPOConfig``, with its source. The pieces:
+Every setting is in ``agents.config.PPOConfig``, with its source. The pieces:
 
 * actor: separate MLP [64, 64] tanh -> action mean, a state-independent log-std (initial 0), an
   ``IndependentNormal`` (not squashed: the environment clips, the buffer keeps the unclipped
@@ -21,8 +21,6 @@ that a Table 1 run means the same thing with 1 environment or 16.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
@@ -33,27 +31,7 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """PPO hyperparameters: Table 1 of the paper, the rest Stable-Baselines3 2.x PPO defaults."""
-
-    n_steps: int = 2048  # Table 1; per environment (SB3's convention)
-    batch_size: int = 64  # Table 1
-    learning_rate: float = 3e-4  # Table 1
-    gamma: float = 0.99  # Table 1
-    gae_lambda: float = 0.95  # Table 1
-    clip_range: float = 0.2  # Table 1
-    ent_coef: float = 0.15  # Table 1
-    vf_coef: float = 0.5  # Table 1
-    max_grad_norm: float = 0.5  # Table 1
-    n_epochs: int = 10  # SB3 default
-    hidden: tuple = (64, 64)  # SB3 MlpPolicy default for PPO: separate pi and vf nets
-    log_std_init: float = 0.0  # SB3 default
-    adam_eps: float = 1e-5  # SB3 PPO's Adam epsilon
-
-    def as_dict(self) -> dict:
-        return asdict(self)
+from agents.config import PPOConfig
 
 
 def _mlp(n_in: int, n_out: int, hidden: tuple, out_gain: float) -> nn.Sequential:

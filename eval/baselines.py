@@ -10,8 +10,9 @@ every environment step spent on scoring counts against ``--budget-steps``.
 * ``random search``: sequences drawn uniformly from the action box; the best is kept;
 * ``cross-entropy``: a diagonal Gaussian over sequences, refitted to the best 20% of each
   population (samples clipped to the box);
-* ``all thrusters full`` and ``pitch thruster full``: hand-made; the first fires the six couples
-  at once, which cancel;
+* ``all thrusters full`` and ``pitch thruster full``: hand-made; the first fires every thruster at
+  once (the six couples of the shipped manifests cancel), the second the thruster of most +y
+  (pitch) torque;
 * ``null``: no actuation;
 * ``PPO run``: the deterministic sequence of a training run (``--run DIR``), scored the same way.
 
@@ -29,12 +30,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from vecsim.action import thruster_about
 from vecsim.core import DeployerCore
 from vecsim.manifest import load_manifest
 from vecsim.scenario import load_scenario
 from vecsim.sequence import load_sequence
-
-COLUMNS = ["method", "best_return", "f1", "thruster_on_time_s", "wheel_energy_j", "steps_used"]
 
 
 def score(core: DeployerCore, sequences: np.ndarray, evals: int) -> tuple[np.ndarray, list[dict], int]:
@@ -54,8 +54,8 @@ def score(core: DeployerCore, sequences: np.ndarray, evals: int) -> tuple[np.nda
         r = core.step(torch.as_tensor(sequences[owner, slot]))
         steps += int(live.sum())
         returns[live] += r.reward.numpy()[live]
-        on_time[live] += r.thruster_cost.numpy()[live] * core._thruster_norm
-        energy[live] += r.wheel_cost.numpy()[live] * core._wheel_norm
+        on_time[live] += r.thruster_cost.numpy()[live] * core.thruster_norm
+        energy[live] += r.wheel_cost.numpy()[live] * core.wheel_norm
         ended = (r.terminated | r.truncated).numpy()
         f1[live & ended] = r.f1.numpy()[live & ended]
         live &= ~ended
@@ -113,10 +113,10 @@ def run_baselines(args) -> list[dict]:
     # hand-made sequences and the PPO run, scored on their own environments
     fixed = {}
     full = np.zeros((slots, width))
-    full[:, : manifest.n_thrusters] = 1.0
+    full[:, probe.layout.thrusters] = 1.0
     fixed["all thrusters full"] = full
     pitch = np.zeros((slots, width))
-    pitch[:, 1 % manifest.n_thrusters] = 1.0
+    pitch[:, thruster_about(manifest, "+y")] = 1.0
     fixed["pitch thruster full"] = pitch
     fixed["null"] = np.zeros((slots, width))
     if args.run is not None:

@@ -6,17 +6,16 @@
 
 Telemetry is a CSV with header ``t,wx,wy,wz`` (s since the sequence started, rad/s in body axes),
 or the npz that ``python -m vecsim.simulate`` writes (``t`` and ``omega_measured``; each realisation
-is classified). The rates are averaged over each period of the classifier's sample rate, taken
-relative to the first average and scaled, exactly as in training (``vecsim/core.py``), then compared
-with each configuration's barycenter by soft-DTW. The answer is the nearest configuration, its
-margin over the second nearest, and, when even the nearest is farther than the classifier's
-threshold (calibrated on held-out responses, ``agents/classifier.py``), "unknown": no known
-configuration matches, for example a payload of the wrong mass.
+is classified). The rates are preprocessed exactly as in training (``vecsim.identification``:
+means over each period of the classifier's sample rate, relative to the first, scaled), then
+compared with each configuration's barycenter by soft-DTW. The answer is the nearest
+configuration, its margin over the second nearest, and, when even the nearest is farther than the
+classifier's threshold (calibrated on held-out responses, ``vecsim.calibration``), "unknown": no
+known configuration matches, for example a payload of the wrong mass.
 
 ``fit`` builds a classifier from recorded, labelled responses alone (the paper's telemetry case,
-where the sequence cannot be changed): one barycenter per label, and as threshold the largest
-soft-DTW from a response to its own label's barycenter plus one spread (that maximum minus the
-median), as ``agents/classifier.py`` does with held-out responses.
+where the sequence cannot be changed): one barycenter per label, and the open-set threshold from
+those same responses (``vecsim.identification.open_set_threshold``).
 """
 
 from __future__ import annotations
@@ -24,19 +23,13 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from vecsim.barycenter import softdtw_barycenter
-from vecsim.softdtw import cdist_soft_dtw
-
-
-class TelemetryError(ValueError):
-    """Telemetry that cannot be classified; the message names the problem."""
+from vecsim.identification import BarycenterClassifier, ClassifierError, TelemetryError, telemetry_series
 
 
 def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -83,98 +76,29 @@ def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return t, rates
 
 
-def preprocess(
-    t: np.ndarray, rates: np.ndarray, duration: float, sample_hz: float, rate_scale: float, source="telemetry"
-):
-    """Series (R, T, 3) as the classifier sees them: means over each 1/sample_hz period of
-    (0, duration], relative to the first mean, times rate_scale."""
-    if len(t) < 2:
-        raise TelemetryError(f"{source}: needs at least 2 samples, got {len(t)}")
-    dt = np.diff(t)
-    if np.abs(dt - dt.mean()).max() > 1e-6 * dt.mean():
-        raise TelemetryError(
-            f"{source}: samples are not evenly spaced (steps from {dt.min()} to {dt.max()} s)"
+def fit(args) -> int:
+    """``fit``: one barycenter per label of the telemetry files, written to ``--out``."""
+    if len(args.labels) != len(args.telemetry):
+        raise TelemetryError(f"{len(args.telemetry)} telemetry files but {len(args.labels)} labels")
+    groups: dict = {}
+    for path, label in zip(args.telemetry, args.labels):
+        t, rates = read_telemetry(path)
+        groups.setdefault(label, []).append(
+            telemetry_series(t, rates, args.duration, args.sample_hz, args.rate_scale, str(path))
         )
-    per_window = 1.0 / (sample_hz * dt.mean())
-    if abs(per_window - round(per_window)) > 1e-6 or round(per_window) < 1:
-        raise TelemetryError(
-            f"{source}: cannot resample {1 / dt.mean():.6g} Hz telemetry to the classifier's "
-            f"{sample_hz:g} Hz: the rate must be a whole multiple of it"
-        )
-    if t[-1] < duration - 1e-9 or t[0] > 1e-9:
-        raise TelemetryError(
-            f"{source}: covers {t[0]:g} to {t[-1]:g} s, but the sequence runs from 0 to {duration:g} s"
-        )
-    n = round(per_window)
-    windows = round(duration * sample_hz)
-    start = int(np.argmin(np.abs(t))) + 1  # the sample at t = 0 is the state before any actuation
-    body = rates[:, start : start + windows * n]
-    series = body.reshape(rates.shape[0], windows, n, 3).mean(2)
-    return (series - series[:, :1]) * rate_scale
-
-
-def load_classifier(path: Path) -> dict:
-    path = Path(path)
-    if not path.exists():
-        raise TelemetryError(f"{path}: no such classifier file")
-    try:
-        return torch.load(path, weights_only=True)
-    except Exception as err:  # a damaged file raises one of several types
-        raise TelemetryError(f"{path}: unreadable classifier ({type(err).__name__})") from None
-
-
-def sequence_duration(classifier: dict) -> float:
-    return (
-        float(sum(slot["duration"] for slot in classifier["sequence"]))
-        if classifier.get("sequence")
-        else float(classifier["duration"])
-    )
-
-
-def classify(classifier: dict, series: np.ndarray) -> list[dict]:
-    """Nearest configuration, distances, margin and open-set verdict for each series (R, T, 3)."""
-    centers = torch.as_tensor(classifier["barycenters"], dtype=torch.float64)
-    if series.shape[1:] != tuple(centers.shape[1:]):
-        raise TelemetryError(
-            f"series of shape {series.shape[1:]} do not match the barycenters {tuple(centers.shape[1:])}"
-        )
-    dists = cdist_soft_dtw(torch.as_tensor(series), centers, classifier["gamma"]).numpy()
-    names = classifier["configurations"]
-    results = []
-    for row in dists:
-        order = np.argsort(row)
-        best = int(order[0])
-        margin = float(row[order[1]] - row[best]) if len(row) > 1 else math.inf
-        known = bool(row[best] <= classifier["threshold"])
-        results.append({
-            "configuration": names[best] if known else "unknown",
-            "nearest": names[best],
-            "distances": {name: float(d) for name, d in zip(names, row)},
-            "margin": margin,
-            "threshold": float(classifier["threshold"]),
-            "known": known,
-        })  # fmt: skip
-    return results
-
-
-def fit(series_by_label: dict, gamma: float, sample_hz: float, rate_scale: float, duration: float) -> dict:
-    """A classifier from labelled series: label -> (n, T, 3)."""
-    names = list(series_by_label)
-    lengths = {s.shape[1] for s in series_by_label.values()}
+    lengths = {s.shape[1] for parts in groups.values() for s in parts}
     if len(lengths) != 1:
         raise TelemetryError(f"all telemetry must give series of one length, got {sorted(lengths)}")
-    centers = torch.stack([softdtw_barycenter(series_by_label[n], gamma, max_iter=100) for n in names])
-    own = torch.cat(
-        [
-            cdist_soft_dtw(torch.as_tensor(series_by_label[n]), centers[k : k + 1], gamma)[:, 0]
-            for k, n in enumerate(names)
-        ]
+    X = torch.cat([s for parts in groups.values() for s in parts])
+    y = [label for label, parts in groups.items() for s in parts for _ in range(len(s))]
+    classifier = BarycenterClassifier.fit(
+        X, y, gamma=args.gamma, sample_hz=args.sample_hz, rate_scale=args.rate_scale, duration=args.duration
     )
-    return {
-        "format": 1, "configurations": names, "gamma": gamma, "sample_hz": sample_hz,
-        "rate_scale": rate_scale, "duration": duration, "sequence": [], "barycenters": centers,
-        "threshold": float(own.max() + (own.max() - own.median())),
-    }  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    classifier.save(args.out)
+    print(f"classifier of {len(groups)} configurations ({', '.join(groups)}), threshold "
+          f"{classifier.threshold:.4g} -> {args.out}")  # fmt: skip
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -203,28 +127,14 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "fit":
-            if len(args.labels) != len(args.telemetry):
-                raise TelemetryError(f"{len(args.telemetry)} telemetry files but {len(args.labels)} labels")
-            groups: dict = {}
-            for path, label in zip(args.telemetry, args.labels):
-                t, rates = read_telemetry(path)
-                series = preprocess(t, rates, args.duration, args.sample_hz, args.rate_scale, str(path))
-                groups.setdefault(label, []).append(series)
-            groups = {k: np.concatenate(v) for k, v in groups.items()}
-            classifier = fit(groups, args.gamma, args.sample_hz, args.rate_scale, args.duration)
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            torch.save(classifier, args.out)
-            print(f"classifier of {len(groups)} configurations ({', '.join(groups)}), threshold "
-                  f"{classifier['threshold']:.4g} -> {args.out}")  # fmt: skip
-            return 0
-        classifier = load_classifier(args.classifier or args.run / "classifier.pt")
+            return fit(args)
+        classifier = BarycenterClassifier.load(args.classifier or args.run / "classifier.pt")
         t, rates = read_telemetry(args.telemetry)
-        duration = sequence_duration(classifier)
-        series = preprocess(
-            t, rates, duration, classifier["sample_hz"], classifier["rate_scale"], str(args.telemetry)
+        series = telemetry_series(
+            t, rates, classifier.duration, classifier.sample_hz, classifier.rate_scale, str(args.telemetry)
         )
-        results = classify(classifier, series)
-    except TelemetryError as err:
+        results = classifier.classify(series)
+    except (TelemetryError, ClassifierError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if args.json:
@@ -233,9 +143,10 @@ def main(argv=None) -> int:
     for k, r in enumerate(results):
         head = f"series {k}: " if len(results) > 1 else ""
         if r["known"]:
-            print(
-                f"{head}configuration: {r['configuration']} (margin {r['margin']:.4g} over the next nearest)"
+            margin = (
+                "the only one" if r["margin"] is None else f"margin {r['margin']:.4g} over the next nearest"
             )
+            print(f"{head}configuration: {r['configuration']} ({margin})")
         else:
             nearest = r["distances"][r["nearest"]]
             print(f"{head}configuration: unknown: nearest is {r['nearest']} at {nearest:.4g}, beyond "

@@ -1,8 +1,8 @@
 """The paper's figures for a training run.
 
-    python -m eval.plots --run DIR [--out DIR] [--realisations 10]
+    python -m eval.plots --run DIR [--out DIR] [--prefix NAME_] [--realisations 10] [--seed 3]
 
-Writes, each 1000 x 700 pixels:
+Writes, each 1000 x 700 pixels, with the run's folder name, scenario and manifest in the title:
 
 * ``responses.png``: the responses of every candidate configuration to the run's best sequence,
   ``realisations`` noisy spacecraft each, as the classifier sees them (1 s means of the gyro rates,
@@ -10,6 +10,9 @@ Writes, each 1000 x 700 pixels:
 * ``barycenters.png``: the classifier's barycenter of each configuration (paper Figs. 7 and 9);
 * ``reward.png`` and ``actuators.png``: mean episode reward against frames and the sequence's
   actuator utilisation per slot (paper Figs. 11-16), from ``metrics.csv`` and ``best_sequence.json``.
+
+``--prefix`` goes before each file name (``make figures`` writes every run's figures into one
+folder).
 """
 
 from __future__ import annotations
@@ -20,32 +23,22 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from agents.classifier import simulate_series
-from agents.train import plot_results, read_metrics
+from agents.figures import SIZE, plot_actuators, plot_reward, pyplot
+from agents.metrics import read_metrics
+from vecsim.action import AXES, ActionLayout
+from vecsim.calibration import sequence_responses
+from vecsim.identification import BarycenterClassifier
 from vecsim.manifest import load_manifest
 from vecsim.scenario import load_scenario
 from vecsim.sequence import load_sequence
 
-SIZE = (10, 7)  # inches at 100 dpi: 1000 x 700 pixels
-AXES = ("x", "y", "z")
-
-
-def _panels(title: str):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(3, 1, figsize=SIZE, sharex=True)
-    axes[0].set_title(title)
-    return plt, fig, axes
-
 
 def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: str, path: Path) -> None:
     """series (C, R, T, 3) mrad/s, one colour per configuration c; R = 1 draws bold lines."""
-    plt, fig, axes = _panels(title)
+    plt = pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=SIZE, sharex=True)
+    axes[0].set_title(title)
     t = (np.arange(series.shape[2]) + 1) / sample_hz
     style = dict(lw=1.5) if series.shape[1] == 1 else dict(lw=0.7, alpha=0.5)
     for c, name in enumerate(names):
@@ -67,6 +60,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.plots", description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=Path, required=True, help="training output folder")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: the run folder)")
+    parser.add_argument("--prefix", default="", help="put before every file name (default none)")
     parser.add_argument(
         "--realisations", type=int, default=10, help="responses per configuration (default 10)"
     )
@@ -82,18 +76,22 @@ def main(argv=None) -> int:
     config = json.loads((args.run / "config.json").read_text())
     manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
     sequence = load_sequence(args.run / "best_sequence.json", manifest)
-    classifier = torch.load(args.run / "classifier.pt", weights_only=True)
-    series, _ = simulate_series(manifest, scenario, sequence, args.realisations, args.seed)
-    names = classifier["configurations"]
-    hz = classifier["sample_hz"]
-    title = "Responses of every configuration to the sequence (classifier input)"
-    plot_series(series.numpy(), names, hz, title, out / "responses.png")
-    centers = classifier["barycenters"].numpy()[:, None]
-    plot_series(centers, names, hz, "Soft-DTW barycenters of the configurations", out / "barycenters.png")
-    plot_results(
-        out, read_metrics(args.run / "metrics.csv"), sequence, manifest.n_thrusters, manifest.n_wheels
+    classifier = BarycenterClassifier.load(args.run / "classifier.pt")
+    series, _ = sequence_responses(manifest, scenario, sequence, args.realisations, args.seed)
+    names, hz = classifier.configurations, classifier.sample_hz
+    run = f"{args.run.resolve().name} ({scenario.name}, {manifest.name})"
+    paths = {
+        name: out / f"{args.prefix}{name}.png" for name in ("responses", "barycenters", "reward", "actuators")
+    }
+    title = f"Responses of every configuration to the sequence (classifier input): {run}"
+    plot_series(series.numpy(), names, hz, title, paths["responses"])
+    centers = classifier.barycenters.numpy()[:, None]
+    plot_series(
+        centers, names, hz, f"Soft-DTW barycenters of the configurations: {run}", paths["barycenters"]
     )
-    print(f"responses.png, barycenters.png, reward.png, actuators.png -> {out}")
+    plot_reward(read_metrics(args.run / "metrics.csv"), paths["reward"], run)
+    plot_actuators(sequence, ActionLayout.of(manifest), paths["actuators"], run)
+    print(f"{', '.join(p.name for p in paths.values())} -> {out}")
     return 0
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import math
 import sys
@@ -26,36 +25,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.classifier import HELD_OUT_SEED_OFFSET, simulate_series
-from vecsim.manifest import Manifest, load_manifest
+from agents.figures import pyplot
+from vecsim.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
+from vecsim.identification import BarycenterClassifier
+from vecsim.manifest import load_manifest
+from vecsim.noise import scale_noise
 from vecsim.scenario import load_scenario
 from vecsim.sequence import load_sequence
-from vecsim.softdtw import cdist_soft_dtw
 
 COLUMNS = ["kind", "multiplier", "responses", "correct", "accuracy", "ci_low", "ci_high"]
-
-
-def scaled_noise(manifest: Manifest, kind: str, factor: float) -> Manifest:
-    """The manifest with its sensor or its actuation noise multiplied by ``factor``."""
-    if kind == "sensor":
-        gyro = manifest.gyro
-        return dataclasses.replace(
-            manifest,
-            gyro=dataclasses.replace(
-                gyro, noise_sigma=gyro.noise_sigma * factor, bias_sigma=gyro.bias_sigma * factor
-            ),
-        )
-    noise = manifest.noise
-    return dataclasses.replace(
-        manifest,
-        noise=dataclasses.replace(
-            noise,
-            thruster_scale_sigma=noise.thruster_scale_sigma * factor,
-            wheel_voltage_sigma=noise.wheel_voltage_sigma * factor,
-            dipole_sigma=noise.dipole_sigma * factor,
-            disturbance_torque_sigma=noise.disturbance_torque_sigma * factor,
-        ),
-    )
 
 
 def wilson(correct: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -69,21 +47,20 @@ def wilson(correct: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 def sweep(run: Path, multipliers: list[float], seeds: int) -> list[dict]:
     config = json.loads((run / "config.json").read_text())
     manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
-    classifier = torch.load(run / "classifier.pt", weights_only=True)
+    classifier = BarycenterClassifier.load(run / "classifier.pt")
     sequence = load_sequence(run / "best_sequence.json", manifest)
-    centers = classifier["barycenters"]
-    realisations = int(classifier["realisations"])
+    realisations = int(classifier.calibration["realisations"])
     rows = []
     for kind in ("sensor", "actuation"):
         for factor in multipliers:
-            noisy = scaled_noise(manifest, kind, factor)
+            noisy = scale_noise(manifest, **{kind: factor})
             correct = total = 0
             for k in range(seeds):
-                seed = classifier["seed"] + HELD_OUT_SEED_OFFSET + 1000 * k
-                series, _ = simulate_series(noisy, scenario, sequence, realisations, seed)
+                seed = classifier.calibration["seed"] + HELD_OUT_SEED_OFFSET + 1000 * k
+                series, _ = sequence_responses(noisy, scenario, sequence, realisations, seed)
                 flat = series.reshape(-1, *series.shape[2:])
                 truth = torch.arange(series.shape[0]).repeat_interleave(realisations)
-                guess = cdist_soft_dtw(flat, centers, classifier["gamma"]).argmin(1)
+                guess = classifier.predict(flat)
                 correct += int((guess == truth).sum())
                 total += len(truth)
             low, high = wilson(correct, total)
@@ -93,11 +70,7 @@ def sweep(run: Path, multipliers: list[float], seeds: int) -> list[dict]:
 
 
 def plot(rows: list[dict], out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     for kind, title in (
         ("sensor", "Classifier accuracy vs sensor noise"),
         ("actuation", "Classifier accuracy vs actuation noise"),

@@ -37,10 +37,9 @@ def run_dir(tmp_path):
     import json
     from pathlib import Path
 
-    import torch
-
-    from agents.classifier import fit_classifier
-    from agents.train import build_parser, resolve_config, write_metrics
+    from agents.config import make_run_config
+    from agents.metrics import write_metrics
+    from vecsim.calibration import calibrate_classifier
     from vecsim.scenario import load_scenario
     from vecsim.sequence import load_sequence, sequence_to_json
 
@@ -48,12 +47,10 @@ def run_dir(tmp_path):
     sequence = load_sequence(
         Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json", manifest
     )
-    config = resolve_config(build_parser().parse_args(["--out", str(tmp_path)]))
-    (tmp_path / "config.json").write_text(json.dumps(config))
+    (tmp_path / "config.json").write_text(json.dumps(make_run_config().to_dict()))
     (tmp_path / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest)))
-    torch.save(
-        fit_classifier(manifest, load_scenario("speed"), sequence, realisations=6), tmp_path / "classifier.pt"
-    )
+    classifier = calibrate_classifier(manifest, load_scenario("speed"), sequence, realisations=6)
+    classifier.save(tmp_path / "classifier.pt")
     row = dict.fromkeys(
         ["episodes", "mean_final_f1", "success_rate", "mean_episode_slots", "mean_thruster_cost",
          "mean_wheel_cost", "loss_objective", "loss_critic", "loss_entropy", "clip_fraction"], 0.5

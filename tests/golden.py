@@ -95,16 +95,11 @@ def _classifier_summary(path: Path) -> dict:
 def produce(workdir: Path) -> dict:
     from agents.train import main as train
     from eval.baselines import main as baselines
+    from eval.bench.compare_softdtw import main as compare
+    from eval.bench.throughput import main as bench
     from eval.identify import main as identify
     from eval.robustness import main as robustness
     from vecsim.simulate import main as simulate
-
-    try:  # the peers and benchmarks moved under eval/bench/
-        from eval.bench.compare_softdtw import main as compare
-        from eval.bench.throughput import main as bench
-    except ImportError:
-        from eval.bench import main as bench
-        from eval.compare_softdtw import main as compare
 
     workdir = Path(workdir)
     run = workdir / "run"
@@ -144,8 +139,14 @@ def produce(workdir: Path) -> dict:
 
     comparison = json.loads(_run(compare, ["--cases", "random", "--no-kernels", "--json", "--repeats", "1"]))
     case = comparison["cases"][0]
-    result["compare_random"] = {k: case[k] for k in ("dist_rel_err", "grad_rel_err", "min_ari",
-                                                      "barycenter_objective_rel_diff", "max_inertia_rel_diff")}  # fmt: skip
+    errors = (
+        "dist_rel_err",
+        "grad_rel_err",
+        "min_ari",
+        "barycenter_objective_rel_diff",
+        "max_inertia_rel_diff",
+    )
+    result["compare_random"] = {k: case[k] for k in errors}
     result["compare_fields"] = _keys(comparison)
     sim = json.loads(_run(bench, ["sim", "--batches", "2", "--seconds", "0.5", "--repeats", "1",
                                   "--numpy-batch", "1", "--json"]))  # fmt: skip

@@ -2,7 +2,9 @@
 
 import json
 
-from eval.baselines import COLUMNS, main
+from eval.baselines import main
+
+COLUMNS = ["method", "best_return", "f1", "thruster_on_time_s", "wheel_energy_j", "steps_used"]
 
 
 def test_baselines_small_budget(run_dir, capsys):

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from vecsim.dynamics import Plant, initial_state
-from vecsim.noise import draw_realisation, measure_rates
+from vecsim.noise import Realisation, draw_realisation, measure_rates, scale_noise
 from vecsim.rollout import run_sequence
 from vecsim.sequence import parse_sequence
 from vecsim.simulate import simulate
@@ -43,7 +43,8 @@ def test_batch_equals_single_calls_to_the_last_bit(deployer):
         plant, initial_state(plant, realisation.omega0), actions, seq.durations, 1
     )
     for b, stage in enumerate(stages):
-        single = plant_for(deployer, [stage], realisation[b : b + 1])
+        part = Realisation(**{k: v[b : b + 1] for k, v in vars(realisation).items()})
+        single = plant_for(deployer, [stage], part)
         _, _, alone, usage1 = run_sequence(
             single, initial_state(single, realisation.omega0[b : b + 1]), actions, seq.durations, 1
         )
@@ -89,8 +90,13 @@ def test_same_seed_same_numbers_and_noise_is_per_realisation(deployer):
 
 def test_noise_scales_and_measurement(deployer):
     g = torch.Generator().manual_seed(5)
-    big = draw_realisation(deployer, (20000,), g, actuation_scale=3.0, sensor_scale=2.0)
+    noisy = scale_noise(deployer, sensor=2.0, actuation=3.0)
+    assert noisy.gyro.noise_sigma == 2 * deployer.gyro.noise_sigma
+    big = draw_realisation(noisy, (20000,), g)
     assert big.thruster_scale.std().item() == pytest.approx(3 * deployer.noise.thruster_scale_sigma, rel=0.05)
+    assert big.disturbance_torque.std().item() == pytest.approx(
+        3 * deployer.noise.disturbance_torque_sigma, rel=0.05
+    )
     assert big.gyro_bias.std().item() == pytest.approx(2 * deployer.gyro.bias_sigma, rel=0.05)
     assert big.omega0.std().item() == pytest.approx(deployer.noise.omega0_sigma, rel=0.05)
     nominal = draw_realisation(deployer, (3,), None)

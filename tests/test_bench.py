@@ -2,7 +2,7 @@
 
 import json
 
-from eval.bench import main
+from eval.bench.throughput import main
 
 
 def test_bench_sim_reports_torch_and_numpy_rates(capsys):

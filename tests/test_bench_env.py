@@ -2,7 +2,7 @@
 
 import json
 
-from eval.bench import main
+from eval.bench.throughput import main
 
 
 def test_bench_env_reports_both_environments(capsys):

@@ -6,7 +6,7 @@ from sklearn.metrics import adjusted_rand_score
 from tslearn.clustering import TimeSeriesKMeans
 from tslearn.datasets import CachedDatasets
 
-from eval.workloads import simulated_responses
+from eval.bench.workloads import simulated_responses
 from vecsim.clustering import SoftDTWKMeans
 
 

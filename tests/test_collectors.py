@@ -5,8 +5,12 @@ import pytest
 import torch
 from torchrl.envs.utils import step_mdp
 
-from agents.ppo import PPOConfig, make_actor
-from agents.train import build_parser, main, make_collector, policy_net, read_metrics, resolve_config, train
+from agents.collectors import make_collector
+from agents.evaluate import policy_net
+from agents.metrics import read_metrics
+from agents.ppo import make_actor
+from agents.train import build_parser, main, resolve_config
+from agents.trainer import train
 from vecsim.env import DeployerEnv
 
 
@@ -43,8 +47,8 @@ def test_environments_must_split_evenly(capsys):
 @pytest.mark.slow
 def test_workers_collect_with_the_weights_of_the_last_update(tmp_path):
     config = resolve_config(build_parser().parse_args(tiny(tmp_path)))
-    actor = make_actor(1, DeployerEnv(1).action_spec.shape[-1], PPOConfig(**config["ppo"]))
-    collector = make_collector(config, DeployerEnv(1), actor, 16, 32, update=0)
+    actor = make_actor(1, DeployerEnv(1).action_spec.shape[-1], config.ppo)
+    collector = make_collector(config, DeployerEnv(1), actor, 32, update=0)
     try:
         batches = iter(collector)
         first = next(batches)

@@ -2,7 +2,7 @@
 
 import json
 
-from eval.compare_softdtw import kernel_rates, main
+from eval.bench.compare_softdtw import kernel_rates, main
 
 
 def test_compare_random_case(capsys):

@@ -10,14 +10,17 @@ from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from eval.reference_env import ReferenceDeployerEnv
+from eval.bench.reference_env import ReferenceDeployerEnv
+from vecsim.action import ActionLayout, thruster_about
 from vecsim.core import DeployerCore
 from vecsim.env import DeployerEnv
 from vecsim.gym_env import DeployerGymEnv
 from vecsim.manifest import load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
 
-PITCH = np.r_[0, 1, 0, 0, 0, 0, np.zeros(7)]  # +pitch thruster at full duty
+DEPLOYER = load_manifest("deployer")
+PITCH = np.zeros(ActionLayout.of(DEPLOYER).size)
+PITCH[thruster_about(DEPLOYER, "+y")] = 1.0  # +pitch thruster at full duty
 
 
 def scenario(**changes):
@@ -38,7 +41,7 @@ def test_torchrl_specs_and_rollout():
     check_env_specs(env)
     td = env.rollout(3, break_when_any_done=False)
     assert td["next", "observation"][:, 0, 0].tolist() == [1.0, 1.0, 1.0]
-    for key in ("f1", "thruster_cost", "wheel_cost", "step_cost", "reward"):
+    for key in ("f1", "thruster_cost", "wheel_cost", "reward"):
         assert td["next", key].shape == (3, 3, 1)
 
 
@@ -48,20 +51,20 @@ def test_gymnasium_checker_and_registration():
     obs, info = env.reset(seed=0)
     assert obs.shape == (1,) and obs[0] == 0.0
     _, _, _, _, info = env.step(PITCH.astype(np.float32))
-    assert set(info) >= {"f1", "thruster_cost", "wheel_cost", "step_cost"}
+    assert set(info) >= {"f1", "thruster_cost", "wheel_cost"}
 
 
 def test_reward_is_equation_11_of_its_terms():
     c = core(reward={"a0": 0.7, "a1": 1.3, "a2": 2.1, "a3": 0.9, "rate_limit_penalty": 0.0})
     action = torch.zeros(2, 13, dtype=torch.float64)
-    action[0, 1], action[1, 6:10] = 1.0, 1.0  # env 0: pitch thruster; env 1: all wheels at +Vs
+    action[0] = torch.as_tensor(PITCH)
+    action[1, c.layout.wheels] = 1.0  # env 0: pitch thruster; env 1: all wheels at +Vs
     r = c.step(action)
-    expected = -0.7 * r.step_cost - 1.3 * r.thruster_cost - 2.1 * r.wheel_cost + 0.9 * r.f1
+    expected = -0.7 - 1.3 * r.thruster_cost - 2.1 * r.wheel_cost + 0.9 * r.f1
     torch.testing.assert_close(r.reward, expected, rtol=0, atol=1e-15)
     # one thruster of six firing the whole slot (less the valve lag): on-time fraction near 1/6
     assert r.thruster_cost[0] == pytest.approx(1 / 6, rel=1e-2) and r.wheel_cost[0] == 0.0
     assert r.thruster_cost[1] == 0.0 and 0.0 < r.wheel_cost[1] < 1.0
-    assert r.step_cost.tolist() == [1.0, 1.0]
 
 
 def test_success_terminates_and_the_slot_limit_truncates():
@@ -134,15 +137,13 @@ def test_same_seed_same_rollout_and_environments_are_independent():
 
 
 def test_batched_step_equals_environments_stepped_alone():
-    """Environment e of a batch draws from generators seeded (seed, e): the lone environment
-    with the same streams gives the same response."""
+    """Environment e of a batch draws the random numbers of the lone environment that starts the
+    batch at e (``first_env``): it gives the same response and F1."""
     batch = core(num_envs=3, seed=4)
     action = torch.rand(3, 13, generator=torch.Generator().manual_seed(9), dtype=torch.float64)
     r = batch.step(action)
     for e in range(3):
-        alone = core(num_envs=1, seed=4)
-        alone._generators[0] = torch.Generator().manual_seed(4 * 100_003 + e)
-        alone._kmeans_streams[0] = np.random.RandomState([4, e])
+        alone = DeployerCore(DEPLOYER, scenario(), 1, seed=4, first_env=e)
         alone.reset()
         single = alone.step(action[e : e + 1])
         torch.testing.assert_close(alone.response[0], batch.response[e], rtol=1e-12, atol=1e-15)

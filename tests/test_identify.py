@@ -6,10 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomllib
-import torch
 
-from agents.classifier import fit_classifier
 from eval.identify import main
+from vecsim.calibration import calibrate_classifier
 from vecsim.manifest import load_manifest, parse_manifest, resolve_config_path
 from vecsim.scenario import load_scenario
 from vecsim.sequence import load_sequence
@@ -25,7 +24,7 @@ def classifiers(tmp_path_factory):
         manifest = load_manifest(name)
         sequence = load_sequence(SEQUENCE, manifest)
         path = tmp_path_factory.mktemp(name) / "classifier.pt"
-        torch.save(fit_classifier(manifest, load_scenario("speed"), sequence, realisations=20), path)
+        calibrate_classifier(manifest, load_scenario("speed"), sequence, realisations=20).save(path)
         out[name] = (manifest, sequence, path)
     return out
 

@@ -1,11 +1,11 @@
-"""The numpy peer (eval.numpy_sim) integrates the same model: it matches vecsim to round-off."""
+"""The numpy peer (eval.bench.numpy_sim) integrates the same model: it matches vecsim to round-off."""
 
 import numpy as np
 import torch
 
-from eval.numpy_sim import NumpySpacecraft
+from eval.bench.numpy_sim import NumpySpacecraft
 from vecsim.dynamics import Plant, initial_state, wheel_speed
-from vecsim.noise import draw_realisation
+from vecsim.noise import Realisation, draw_realisation
 from vecsim.rollout import run_slot
 
 
@@ -27,7 +27,7 @@ def test_numpy_peer_matches_torch_simulator(deployer):
         torch_rates.append(samples.omega)
     torch_rates = torch.cat(torch_rates, dim=-2).numpy()
     for b in range(3):
-        r = realisation[b]
+        r = Realisation(**{k: v[b] for k, v in vars(realisation).items()})
         craft = NumpySpacecraft(
             deployer,
             inertia[b].numpy(),

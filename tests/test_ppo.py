@@ -16,8 +16,10 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.config import PPOConfig
+from agents.metrics import read_metrics
 from agents.ppo import (
-    PPOConfig,
     make_actor,
     make_advantage,
     make_buffer,
@@ -26,15 +28,8 @@ from agents.ppo import (
     make_optimizer,
     ppo_update,
 )
-from agents.train import (
-    CheckpointError,
-    build_parser,
-    load_checkpoint,
-    main,
-    read_metrics,
-    resolve_config,
-    train,
-)
+from agents.train import build_parser, main, resolve_config
+from agents.trainer import train
 from vecsim.core import DeployerCore
 from vecsim.env import DeployerEnv
 from vecsim.manifest import load_manifest
@@ -215,7 +210,8 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
         assert (tmp_path / "b" / name).stat().st_size > 0
     saved = torch.load(tmp_path / "b" / "classifier.pt", weights_only=True)
     assert saved["barycenters"].shape[0] == 3 and np.isfinite(saved["threshold"])  # soft-DTW may be < 0
-    assert 0.0 <= saved["held_out_accuracy"] <= 1.0 and saved["configurations"][0] == "P1 aboard, P2 aboard"
+    assert 0.0 <= saved["calibration"]["held_out_accuracy"] <= 1.0
+    assert saved["configurations"][0] == "P1 aboard, P2 aboard"
     assert json.loads((tmp_path / "b" / "best_sequence.json").read_text())[0]["duration"] == 5.0
 
 
@@ -264,7 +260,8 @@ def test_damaged_checkpoints_are_refused(tmp_path, capsys):
     (tmp_path / "checkpoint.pt").write_bytes(b"\x80\x02garbage")
     with pytest.raises(CheckpointError, match="unreadable or truncated checkpoint"):
         load_checkpoint(tmp_path / "checkpoint.pt", config)
-    torch.save({"format": 1, "config": json.dumps({**config, "seed": 9})}, tmp_path / "checkpoint.pt")
+    foreign = {"format": 1, "config": json.dumps({**config.to_dict(), "seed": 9})}
+    torch.save(foreign, tmp_path / "checkpoint.pt")
     with pytest.raises(CheckpointError, match=r"saved with other settings \(seed\)"):
         load_checkpoint(tmp_path / "checkpoint.pt", config)
     data = (tmp_path / "checkpoint.pt").read_bytes()

@@ -9,7 +9,9 @@ from eval.robustness import COLUMNS, main, wilson
 
 def test_sweep_csv_and_figures(run_dir, capsys):
     tmp_path = run_dir
-    classifier = torch.load(tmp_path / "classifier.pt", weights_only=True)
+    held_out_accuracy = torch.load(tmp_path / "classifier.pt", weights_only=True)["calibration"][
+        "held_out_accuracy"
+    ]
     assert main(["--run", str(tmp_path), "--multipliers", "1,4", "--seeds", "2"]) == 0
     with open(tmp_path / "robustness.csv", newline="") as handle:
         reader = csv.DictReader(handle)
@@ -29,7 +31,7 @@ def test_sweep_csv_and_figures(run_dir, capsys):
     )
     with open(tmp_path / "one" / "robustness.csv", newline="") as handle:
         first = next(csv.DictReader(handle))
-    assert float(first["accuracy"]) == classifier["held_out_accuracy"]
+    assert float(first["accuracy"]) == held_out_accuracy
     for name in ("robustness_sensor.png", "robustness_actuation.png"):
         assert (tmp_path / name).stat().st_size > 10_000
     assert "accuracy" in capsys.readouterr().out

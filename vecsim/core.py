@@ -23,22 +23,31 @@ with ``labelling = "paper"``, the rate limit and the slot limit terminate and su
 (paper 3.1). ``reset(mask)`` restarts only the masked environments, each with fresh noise drawn
 from its own generator, so environments never share random numbers and a seed replays a rollout.
 
-Shapes: E environments, C configurations, R realisations, A = N + M + 3 action components.
+The two expensive parts are passed in, so that a peer or a timer composes with the core instead
+of overriding it: ``simulator`` (default ``BatchedSimulator``: the torch simulator of
+``vecsim.rollout``) advances every spacecraft by a slot, and ``clusterer`` (default
+``KMeansClusterer``: batched soft-DTW k-means of ``vecsim.clustering``) labels the responses.
+
+Shapes: E environments, C configurations, R realisations, A = N + M + 3 action components
+(``vecsim.action``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
+from vecsim.action import ActionLayout
 from vecsim.clustering import SoftDTWKMeans
 from vecsim.dynamics import Plant, State, initial_state
+from vecsim.identification import boxcar_means, relative_series
 from vecsim.manifest import Manifest, ManifestError, steps_in
 from vecsim.noise import Realisation, draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_slot
-from vecsim.scenario import Scenario
+from vecsim.scenario import Classifier, Scenario
 from vecsim.scoring import f1_best_permutation
 
 
@@ -50,18 +59,52 @@ class StepResult(NamedTuple):
     f1: torch.Tensor
     thruster_cost: torch.Tensor
     wheel_cost: torch.Tensor
-    step_cost: torch.Tensor
     rate_exceeded: torch.Tensor
     success: torch.Tensor
     terminated: torch.Tensor
     truncated: torch.Tensor
 
 
-def action_bounds(manifest: Manifest) -> tuple[torch.Tensor, torch.Tensor]:
-    """Low and high (A,) of the normalised action: thruster duties [0, 1], wheels and rods [-1, 1]."""
-    n, m = manifest.n_thrusters, manifest.n_wheels
-    low = torch.cat([torch.zeros(n), -torch.ones(m + 3)]).double()
-    return low, torch.ones(n + m + 3, dtype=torch.float64)
+class BatchedSimulator:
+    """The core's default simulator: every spacecraft of every environment in one torch program
+    (``vecsim.rollout.run_slot``)."""
+
+    def reset(self, plant: Plant, envs: list[int]) -> None:
+        """Environments ``envs`` start new episodes on ``plant`` (nothing to do: the state is the core's)."""
+
+    def run_slot(self, plant: Plant, state: State, action: torch.Tensor, n_steps: int, sample_every: int):
+        """Hold ``action`` (E, A) for ``n_steps`` steps on every spacecraft (E, C, R). Returns the
+        new state, the true rates at the gyro samples (E, C, R, n, 3) rad/s, the thruster on-time
+        (E, C, R, N) s and the wheel energy (E, C, R, M) J."""
+        state, samples, usage = run_slot(plant, state, action[:, None, None, :], n_steps, sample_every)
+        return state, samples.omega, usage.thruster_on_time, usage.wheel_energy
+
+
+class KMeansClusterer:
+    """The core's default clusterer: soft-DTW k-means (``vecsim.clustering``) with the scenario's
+    classifier settings, every environment's problem in one batched call."""
+
+    def __init__(self, settings: Classifier):
+        self.settings = settings
+
+    def reset(self, envs: list[int]) -> None:
+        """Environments ``envs`` start new episodes (nothing is carried between steps)."""
+
+    def labels(
+        self, series: torch.Tensor, envs: list[int], n_clusters: int, random_states: list
+    ) -> np.ndarray:
+        """Cluster labels (G, N) of the problems series (G, N, T, 3) of environments ``envs``, each
+        seeded by its own ``random_states`` entry (numpy RandomState)."""
+        s = self.settings
+        return SoftDTWKMeans(
+            n_clusters=n_clusters, gamma=s.gamma, max_iter=s.max_iter, n_init=s.n_init,
+            max_iter_barycenter=s.max_iter_barycenter, random_state=random_states,
+        ).fit_batch(series).labels_  # fmt: skip
+
+
+def _numpy_state(rs: np.random.RandomState) -> list:
+    name, keys, pos, has_gauss, cached = rs.get_state()
+    return [name, torch.as_tensor(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)]
 
 
 class DeployerCore:
@@ -69,7 +112,8 @@ class DeployerCore:
 
     ``seed`` fixes every draw: environment e uses generators seeded from (seed, first_env + e), so
     a batch split over processes (``first_env`` of each part) draws what the whole batch would. The
-    simulation runs on ``device`` in float64; clustering runs on the CPU.
+    simulation runs on ``device`` in float64; clustering runs on the CPU. ``simulator`` and
+    ``clusterer``: see the module docstring.
     """
 
     def __init__(
@@ -80,6 +124,8 @@ class DeployerCore:
         seed: int = 0,
         device="cpu",
         first_env: int = 0,
+        simulator=None,
+        clusterer=None,
     ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -111,18 +157,20 @@ class DeployerCore:
             )
         self.average, self.samples_per_slot = average, gyro_per_slot // average
         self.max_slots = sim.max_slots
-        self.low, self.high = (b.to(self.device) for b in action_bounds(manifest))
+        self.layout = ActionLayout.of(manifest)
+        self.low, self.high = self.layout.bounds(device=self.device)
         shape = (num_envs, self.n_configs, self.n_real)
         inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in self.configurations])
         self._inertia = inertia[None, :, None].expand(*shape, 3, 3).to(self.device)
-        self.labels = np.broadcast_to(
-            np.arange(self.n_configs)[:, None], (self.n_configs, self.n_real)
-        ).reshape(-1)
+        # the true configuration (C * R,) of each series of an environment
+        self.truth = np.repeat(np.arange(self.n_configs), self.n_real)
         wheels = manifest.wheels
-        self._wheel_norm = (
-            manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
-        )
-        self._thruster_norm = manifest.n_thrusters * sim.slot_duration
+        # the cost normalisers of Eq. 11: every thruster at full output for a slot (s), every
+        # wheel at stall power for a slot (J)
+        self.thruster_norm = manifest.n_thrusters * sim.slot_duration
+        self.wheel_norm = manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
+        self.simulator = BatchedSimulator() if simulator is None else simulator
+        self.clusterer = KMeansClusterer(clf) if clusterer is None else clusterer
         self.first_env = int(first_env)
         self.seed(seed)
 
@@ -137,10 +185,29 @@ class DeployerCore:
         self.realisation = draw_realisation(self.manifest, shape, None, device=self.device)
         self.plant = Plant.build(self.manifest, self._inertia, self.realisation)
         self.state = initial_state(self.plant, torch.zeros(3, dtype=torch.float64))
-        total = self.max_slots * self.samples_per_slot + 1
+        total = self.max_slots * self.samples_per_slot
         self.response = torch.zeros(*shape, total, 3, dtype=torch.float64)  # averaged, rad/s, CPU
         self.slot = torch.zeros(self.num_envs, dtype=torch.long)
         self.needs_reset = torch.ones(self.num_envs, dtype=torch.bool)
+
+    def rng_state(self) -> dict:
+        """Every environment's random streams: ``noise`` (torch generator states) and ``kmeans``
+        (numpy RandomState states as tensors and numbers), loadable with ``weights_only=True``."""
+        return {
+            "noise": [g.get_state() for g in self._generators],
+            "kmeans": [_numpy_state(rs) for rs in self._kmeans_streams],
+        }
+
+    def load_rng_state(self, state: dict) -> None:
+        """Restore what ``rng_state`` returned (for the same number of environments)."""
+        if len(state["noise"]) != self.num_envs or len(state["kmeans"]) != self.num_envs:
+            raise ValueError(
+                f"random streams of {len(state['noise'])} environments cannot be loaded into {self.num_envs}"
+            )
+        for g, s in zip(self._generators, state["noise"]):
+            g.set_state(s)
+        for rs, (name, keys, pos, has_gauss, cached) in zip(self._kmeans_streams, state["kmeans"]):
+            rs.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
 
     def reset(self, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Start new episodes in the environments of ``mask`` (E,) bool (all when None); returns
@@ -151,22 +218,30 @@ class DeployerCore:
             else torch.as_tensor(mask).reshape(-1).cpu()
         )
         envs = torch.nonzero(mask).reshape(-1).tolist()
-        r = self.realisation
-        for e in envs:
-            fresh = draw_realisation(
-                self.manifest, (self.n_configs, self.n_real), self._generators[e], device=self.device
-            )
-            for name in Realisation.__dataclass_fields__:
-                getattr(r, name)[e] = getattr(fresh, name)
         if envs:
+            fresh = [
+                draw_realisation(
+                    self.manifest, (self.n_configs, self.n_real), self._generators[e], device=self.device
+                )
+                for e in envs
+            ]
             index = torch.as_tensor(envs, device=self.device)
-            start = initial_state(self.plant, r.omega0)
+            self.realisation = Realisation(**{
+                name: getattr(self.realisation, name).index_put(
+                    (index,), torch.stack([getattr(f, name) for f in fresh])
+                )
+                for name in Realisation.__dataclass_fields__
+            })  # fmt: skip
+            self.plant = dataclasses.replace(self.plant, realisation=self.realisation)
+            start = initial_state(self.plant, self.realisation.omega0)
             self.state = State(
                 *(torch.where(self._env_mask(index, s), n, s) for s, n in zip(self.state, start))
             )
             self.slot[mask] = 0
             self.response[mask] = 0.0
             self.needs_reset[mask] = False
+            self.simulator.reset(self.plant, envs)
+            self.clusterer.reset(envs)
         return self.observation()
 
     def _env_mask(self, index: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
@@ -182,9 +257,9 @@ class DeployerCore:
     def step(self, action: torch.Tensor) -> StepResult:
         """Apply ``action`` (E, A) for one slot in every environment (clipped to the bounds)."""
         action = torch.as_tensor(action, dtype=torch.float64, device=self.device)
-        if action.shape != (self.num_envs, self.low.numel()):
+        if action.shape != (self.num_envs, self.layout.size):
             raise ValueError(
-                f"action must have shape ({self.num_envs}, {self.low.numel()}), got {tuple(action.shape)}"
+                f"action must have shape ({self.num_envs}, {self.layout.size}), got {tuple(action.shape)}"
             )
         if not torch.isfinite(action).all():
             raise ValueError("action contains NaN or infinite values")
@@ -193,15 +268,14 @@ class DeployerCore:
                 f"environments {torch.nonzero(self.needs_reset).reshape(-1).tolist()} ended: reset them first"
             )
         omega, on_time, energy = self.advance(action)
-        f1 = torch.as_tensor(self._classify(), dtype=torch.float64)
+        f1 = torch.as_tensor(self.classify(), dtype=torch.float64)
 
         rew = self.scenario.reward
-        thruster_cost = (on_time.sum(-1).mean((1, 2)) / self._thruster_norm).cpu()
-        wheel_cost = (energy.abs().sum(-1).mean((1, 2)) / self._wheel_norm).cpu()
-        step_cost = torch.ones(self.num_envs, dtype=torch.float64)
+        thruster_cost = (on_time.sum(-1).mean((1, 2)) / self.thruster_norm).cpu()
+        wheel_cost = (energy.abs().sum(-1).mean((1, 2)) / self.wheel_norm).cpu()
         rate_exceeded = (omega.abs().amax((1, 2, 3, 4)) > self.manifest.simulation.rate_limit).cpu()
         success = f1 >= 1.0 - 1e-12
-        reward = -rew.a0 * step_cost - rew.a1 * thruster_cost - rew.a2 * wheel_cost + rew.a3 * f1
+        reward = -rew.a0 - rew.a1 * thruster_cost - rew.a2 * wheel_cost + rew.a3 * f1
         reward = reward - rew.rate_limit_penalty * rate_exceeded.double()
         at_limit = self.slot >= self.max_slots
         if self.scenario.episode.labelling == "paper":
@@ -210,8 +284,8 @@ class DeployerCore:
             terminated, truncated = rate_exceeded | success, at_limit & ~(rate_exceeded | success)
         self.needs_reset |= terminated | truncated
         return StepResult(
-            self.observation(), reward, f1, thruster_cost, wheel_cost, step_cost,
-            rate_exceeded, success, terminated, truncated,
+            self.observation(), reward, f1, thruster_cost, wheel_cost, rate_exceeded, success, terminated,
+            truncated,
         )  # fmt: skip
 
     def advance(self, action: torch.Tensor):
@@ -220,22 +294,15 @@ class DeployerCore:
         on-time (E, C, R, N) s and wheel energy (E, C, R, M) J."""
         action = torch.as_tensor(action, dtype=torch.float64, device=self.device)
         action = torch.maximum(torch.minimum(action, self.high), self.low)
-        omega, on_time, energy = self._simulate_slot(action)
-        measured = self._measure(omega)
-        averaged = measured.unflatten(-2, (self.samples_per_slot, self.average)).mean(-2).cpu()
-        first = self.slot * self.samples_per_slot + 1
+        self.state, omega, on_time, energy = self.simulator.run_slot(
+            self.plant, self.state, action, self.slot_steps, self.gyro_every
+        )
+        averaged = boxcar_means(self._measure(omega), self.average).cpu()
+        first = self.slot * self.samples_per_slot
         for e in range(self.num_envs):  # environments may be at different slots after partial resets
             self.response[e, :, :, first[e] : first[e] + self.samples_per_slot] = averaged[e]
         self.slot += 1
         return omega, on_time, energy
-
-    def _simulate_slot(self, action: torch.Tensor):
-        """Hold ``action`` (E, A) for a slot on every spacecraft. Returns the true rates at the gyro
-        samples (E, C, R, n, 3), thruster on-time (E, C, R, N) s and wheel energy (E, C, R, M) J."""
-        self.state, samples, usage = run_slot(
-            self.plant, self.state, action[:, None, None, :], self.slot_steps, self.gyro_every
-        )
-        return samples.omega, usage.thruster_on_time, usage.wheel_energy
 
     def _measure(self, omega: torch.Tensor) -> torch.Tensor:
         """Gyro samples (E, C, R, n, 3): true rates plus bias plus white noise, each environment
@@ -246,37 +313,28 @@ class DeployerCore:
             [measure_rates(omega[e], bias[e], sigma, self._generators[e]) for e in range(self.num_envs)]
         )
 
-    def series(self, e: int | None = None) -> torch.Tensor:
-        """The classifier's input so far: (E, C * R, T, 3), or (C * R, T, 3) for environment e."""
+    def series(self, e: int | None = None):
+        """The classifier's input so far (``vecsim.identification``): a list of E tensors
+        (C * R, T, 3), or the tensor of environment e."""
         envs = range(self.num_envs) if e is None else [e]
         out = []
         for k in envs:
             length = int(self.slot[k]) * self.samples_per_slot
-            x = self.response[k, :, :, 1 : length + 1]
-            x = (x - x[..., :1, :]) * self.scenario.classifier.rate_scale
+            x = relative_series(self.response[k, :, :, :length], self.scenario.classifier.rate_scale)
             out.append(x.reshape(self.n_configs * self.n_real, length, 3))
         return out[0] if e is not None else out
 
-    def _score(self, labels: np.ndarray) -> np.ndarray:
-        """F1 (P,) of cluster labels (P, C * R) against the true configurations."""
-        truth = np.broadcast_to(self.labels, labels.shape)
-        return f1_best_permutation(labels, truth, n_classes=self.n_configs)[0]
-
-    def _classify(self) -> np.ndarray:
-        """F1 (E,) of soft-DTW k-means on each environment's response so far; environments with
-        the same series length are clustered in one batched call."""
-        clf = self.scenario.classifier
+    def classify(self) -> np.ndarray:
+        """F1 (E,) of the clusterer's labels of each environment's response so far against the
+        true configurations; environments with the same series length are clustered together."""
         f1 = np.zeros(self.num_envs)
         series = self.series()
         for length in sorted(set(int(s) for s in self.slot)):
             group = [e for e in range(self.num_envs) if int(self.slot[e]) == length]
-            kmeans = SoftDTWKMeans(
-                n_clusters=self.n_configs,
-                gamma=clf.gamma,
-                max_iter=clf.max_iter,
-                n_init=clf.n_init,
-                max_iter_barycenter=clf.max_iter_barycenter,
-                random_state=[self._kmeans_streams[e] for e in group],
-            ).fit_batch(torch.stack([series[e] for e in group]))
-            f1[group] = self._score(kmeans.labels_)
+            labels = self.clusterer.labels(
+                torch.stack([series[e] for e in group]), group, self.n_configs,
+                [self._kmeans_streams[e] for e in group],
+            )  # fmt: skip
+            truth = np.broadcast_to(self.truth, labels.shape)
+            f1[group] = f1_best_permutation(labels, truth, n_classes=self.n_configs)[0]
         return f1

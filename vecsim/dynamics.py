@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import torch
 
+from vecsim.action import ActionLayout
 from vecsim.actuators import (
     MotorDiscretisation,
     apply_2x2,
@@ -123,8 +124,12 @@ class Plant:
         return self.wheel_axes.shape[0]
 
     @property
+    def layout(self) -> ActionLayout:
+        return ActionLayout(self.n_thrusters, self.n_wheels)
+
+    @property
     def action_size(self) -> int:
-        return self.n_thrusters + self.n_wheels + 3
+        return self.layout.size
 
     @classmethod
     def build(
@@ -169,17 +174,18 @@ class Plant:
         )
 
     def split_action(self, action: torch.Tensor):
-        """Physical commands from a normalised action (*S, N + M + 3).
+        """Physical commands from a normalised action (*S, A) (``vecsim.action``).
 
-        Returns thruster duty (*S, N) in [0, 1], wheel voltage (*S, M) V and dipole (*S, 3) A m^2,
-        each clipped to its range first (the hardware saturates) and then scaled by this
-        spacecraft's actuation error.
+        Returns the thruster duty (*S, N) in [0, 1], the wheel voltage (*S, M) V and the dipole
+        (*S, 3) A m^2. Each command is clipped to its range (the hardware saturates), then the
+        wheel voltage and the dipole are multiplied by this spacecraft's actuation error. The
+        thrusters' output error multiplies their valve output in ``step``, not the duty.
         """
-        n, m = self.n_thrusters, self.n_wheels
+        duty, volts, rods = self.layout.split(action)
         r = self.realisation
-        duty = action[..., :n].clamp(0.0, 1.0)
-        voltage = action[..., n : n + m].clamp(-1.0, 1.0) * self.supply_voltage
-        dipole = action[..., n + m :].clamp(-1.0, 1.0) * self.max_dipole
+        duty = duty.clamp(0.0, 1.0)
+        voltage = volts.clamp(-1.0, 1.0) * self.supply_voltage
+        dipole = rods.clamp(-1.0, 1.0) * self.max_dipole
         return duty, voltage * r.wheel_voltage_scale, dipole * r.dipole_scale
 
 

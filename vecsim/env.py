@@ -8,8 +8,8 @@ Spec (paper 2.7 and 3.1; the physics and the reward are in ``vecsim/core.py``):
   the spacecraft's state);
 * action (E, N + M + 3) float32: thruster duties in [0, 1], wheel voltages and magnetorquer dipoles
   in [-1, 1] (times the supply voltage and the maximum dipole); clipped inside the environment;
-* reward (E, 1) float32: paper Eq. 11; its terms ``f1``, ``thruster_cost``, ``wheel_cost`` and
-  ``step_cost`` (E, 1) ride along with the observation so that they can be logged;
+* reward (E, 1) float32: paper Eq. 11; its terms ``f1``, ``thruster_cost`` and ``wheel_cost``
+  (E, 1) ride along with the observation so that they can be logged (``C_t`` is 1 per step);
 * done, terminated, truncated (E, 1) bool: see ``vecsim.core``; the scenario's
   ``episode.labelling`` says which convention a run uses.
 
@@ -23,17 +23,18 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from vecsim.core import DeployerCore, action_bounds
+from vecsim.core import DeployerCore
 from vecsim.manifest import Manifest, load_manifest
 from vecsim.scenario import Scenario, load_scenario
 
-TERMS = ("f1", "thruster_cost", "wheel_cost", "step_cost")
+TERMS = ("f1", "thruster_cost", "wheel_cost")
 
 
 class DeployerEnv(EnvBase):
     """Batched deployer environment (module docstring). ``manifest`` and ``scenario``: objects,
     files or shipped names. ``first_env``: where this batch starts in a larger one split over
-    processes; environment e draws the random numbers of environment first_env + e."""
+    processes; environment e draws the random numbers of environment first_env + e.
+    ``simulator``, ``clusterer``: passed to ``DeployerCore`` (default: the batched torch ones)."""
 
     batch_locked = True
 
@@ -45,13 +46,17 @@ class DeployerEnv(EnvBase):
         seed: int = 0,
         device="cpu",
         first_env: int = 0,
+        simulator=None,
+        clusterer=None,
     ):
-        manifest = load_manifest(manifest) if not isinstance(manifest, Manifest) else manifest
-        scenario = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+        manifest, scenario = load_manifest(manifest), load_scenario(scenario)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.core = DeployerCore(manifest, scenario, num_envs, seed=seed, device=device, first_env=first_env)
+        self.core = DeployerCore(
+            manifest, scenario, num_envs, seed=seed, device=device, first_env=first_env,
+            simulator=simulator, clusterer=clusterer,
+        )  # fmt: skip
         shape = (num_envs, 1)
-        low, high = action_bounds(manifest)
+        low, high = self.core.low.cpu(), self.core.high.cpu()
         n_act = low.numel()
         self.observation_spec = Composite(
             observation=Bounded(low=0.0, high=float(self.core.max_slots), shape=shape, dtype=torch.float32),

@@ -4,7 +4,7 @@ The paper's single-environment interface over the same core as the batched Torch
 (``vecsim.env``), so Stable-Baselines3 can train on it too. Spaces: observation ``Box(0, max_slots,
 (1,), float32)``, the slots taken; action ``Box`` of thruster duties [0, 1], wheel voltages and
 magnetorquer dipoles [-1, 1]. ``info`` carries the reward terms (``f1``, ``thruster_cost``,
-``wheel_cost``, ``step_cost``) and ``rate_exceeded`` / ``success``. Episode rules: ``vecsim.core``.
+``wheel_cost``) and ``rate_exceeded`` / ``success``. Episode rules: ``vecsim.core``.
 """
 
 from __future__ import annotations
@@ -13,25 +13,30 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from vecsim.core import DeployerCore, action_bounds
+from vecsim.core import DeployerCore
 from vecsim.manifest import Manifest, load_manifest
 from vecsim.scenario import Scenario, load_scenario
 
 
 class DeployerGymEnv(gym.Env):
     """One deployer environment (module docstring); ``manifest`` and ``scenario`` are objects,
-    files or shipped names."""
+    files or shipped names; ``simulator`` and ``clusterer`` go to ``DeployerCore``."""
 
     metadata = {"render_modes": []}
-    core_class = DeployerCore  # eval.reference_env swaps in the numpy + tslearn core
 
     def __init__(
-        self, manifest: Manifest | str = "deployer", scenario: Scenario | str = "speed", seed: int = 0
+        self,
+        manifest: Manifest | str = "deployer",
+        scenario: Scenario | str = "speed",
+        seed: int = 0,
+        simulator=None,
+        clusterer=None,
     ):
-        manifest = load_manifest(manifest) if not isinstance(manifest, Manifest) else manifest
-        scenario = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
-        self.core = self.core_class(manifest, scenario, num_envs=1, seed=seed)
-        low, high = action_bounds(manifest)
+        manifest, scenario = load_manifest(manifest), load_scenario(scenario)
+        self.core = DeployerCore(
+            manifest, scenario, num_envs=1, seed=seed, simulator=simulator, clusterer=clusterer
+        )
+        low, high = self.core.low.cpu(), self.core.high.cpu()
         self.observation_space = gym.spaces.Box(0.0, float(self.core.max_slots), shape=(1,), dtype=np.float32)
         self.action_space = gym.spaces.Box(low.numpy().astype(np.float32), high.numpy().astype(np.float32))
 
@@ -49,7 +54,6 @@ class DeployerGymEnv(gym.Env):
             "f1": float(r.f1[0]),
             "thruster_cost": float(r.thruster_cost[0]),
             "wheel_cost": float(r.wheel_cost[0]),
-            "step_cost": float(r.step_cost[0]),
             "rate_exceeded": bool(r.rate_exceeded[0]),
             "success": bool(r.success[0]),
         }

@@ -429,8 +429,11 @@ def resolve_config_path(name_or_path: str | Path, kind: str = "manifest") -> Pat
     raise ManifestError(f"{kind} {str(name_or_path)!r} is neither a file nor a shipped {kind} {names}")
 
 
-def load_manifest(name_or_path: str | Path) -> Manifest:
-    """Read and validate a manifest TOML file (a path, or the name of a shipped manifest)."""
+def load_manifest(name_or_path: str | Path | Manifest) -> Manifest:
+    """Read and validate a manifest TOML file (a path, or the name of a shipped manifest); a
+    ``Manifest`` is returned as it is."""
+    if isinstance(name_or_path, Manifest):
+        return name_or_path
     path = resolve_config_path(name_or_path)
     try:
         data = tomllib.loads(path.read_text())

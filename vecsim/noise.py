@@ -9,7 +9,8 @@ and dtype, so a seed gives the same numbers on CPU and CUDA.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import dataclasses
+from dataclasses import dataclass
 
 import torch
 
@@ -32,41 +33,27 @@ class Realisation:
     omega0: torch.Tensor
     gyro_bias: torch.Tensor
 
-    def __getitem__(self, index) -> Realisation:
-        """The realisations of a sub-batch, e.g. ``r[2]`` or ``r[:, 0]``."""
-        return Realisation(*(getattr(self, f.name)[index] for f in fields(self)))
-
 
 def draw_realisation(
     manifest: Manifest,
     batch_shape: tuple,
     generator: torch.Generator | None,
     *,
-    actuation_scale: float = 1.0,
-    sensor_scale: float = 1.0,
     dtype=torch.float64,
     device=None,
 ) -> Realisation:
-    """Draw the noise of ``batch_shape`` spacecraft from the manifest's 1-sigma values.
-
-    ``actuation_scale`` and ``sensor_scale`` multiply every actuation/disturbance sigma and the gyro
-    bias sigma respectively (robustness sweeps, paper Figs. 17-18). ``generator=None`` gives the
-    nominal, noise-free realisation.
-    """
+    """Draw the noise of ``batch_shape`` spacecraft from the manifest's 1-sigma values
+    (``scale_noise`` multiplies them). ``generator=None`` gives the nominal, noise-free
+    realisation."""
     shape = tuple(batch_shape)
     noise, gyro = manifest.noise, manifest.gyro
     specs = (
-        ("thruster_scale", manifest.n_thrusters, 1.0, noise.thruster_scale_sigma * actuation_scale),
-        (
-            "wheel_voltage_scale",
-            manifest.n_wheels,
-            1.0,
-            noise.wheel_voltage_sigma * actuation_scale,
-        ),
-        ("dipole_scale", 3, 1.0, noise.dipole_sigma * actuation_scale),
-        ("disturbance_torque", 3, 0.0, noise.disturbance_torque_sigma * actuation_scale),
+        ("thruster_scale", manifest.n_thrusters, 1.0, noise.thruster_scale_sigma),
+        ("wheel_voltage_scale", manifest.n_wheels, 1.0, noise.wheel_voltage_sigma),
+        ("dipole_scale", 3, 1.0, noise.dipole_sigma),
+        ("disturbance_torque", 3, 0.0, noise.disturbance_torque_sigma),
         ("omega0", 3, 0.0, noise.omega0_sigma),
-        ("gyro_bias", 3, 0.0, gyro.bias_sigma * sensor_scale),
+        ("gyro_bias", 3, 0.0, gyro.bias_sigma),
     )
     draws = {}
     for name, width, mean, sigma in specs:
@@ -75,6 +62,33 @@ def draw_realisation(
             value = value + sigma * torch.randn(shape + (width,), generator=generator, dtype=torch.float64)
         draws[name] = value.to(dtype=dtype, device=device)
     return Realisation(**draws)
+
+
+def scale_noise(manifest: Manifest, sensor: float = 1.0, actuation: float = 1.0) -> Manifest:
+    """The manifest with its noise multiplied (robustness sweeps, paper Figs. 17-18).
+
+    ``sensor`` multiplies the gyro's white noise and bias sigmas; ``actuation`` multiplies the
+    thruster, wheel-voltage and dipole output errors and the disturbance torque. The initial-rate
+    spread is left as it is: it is neither (the classifier works on rates relative to the first
+    sample, so it cancels).
+    """
+    for name, factor in (("sensor", sensor), ("actuation", actuation)):
+        if not factor > 0 or factor == float("inf"):
+            raise ValueError(f"{name} noise multiplier must be a finite number > 0, got {factor!r}")
+    gyro, noise = manifest.gyro, manifest.noise
+    return dataclasses.replace(
+        manifest,
+        gyro=dataclasses.replace(
+            gyro, noise_sigma=gyro.noise_sigma * sensor, bias_sigma=gyro.bias_sigma * sensor
+        ),
+        noise=dataclasses.replace(
+            noise,
+            thruster_scale_sigma=noise.thruster_scale_sigma * actuation,
+            wheel_voltage_sigma=noise.wheel_voltage_sigma * actuation,
+            dipole_sigma=noise.dipole_sigma * actuation,
+            disturbance_torque_sigma=noise.disturbance_torque_sigma * actuation,
+        ),
+    )
 
 
 def measure_rates(

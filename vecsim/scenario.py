@@ -2,7 +2,9 @@
 
 Shipped under ``configs/scenarios/``: ``speed``, ``fuel`` and ``fuel-long`` (paper 3.2-3.4). Every key
 is checked: an unknown scenario, section or key, a missing key or a value of the wrong type is a
-``ScenarioError`` naming it. The keys, their units and defaults are in ``docs/MODEL.md``.
+``ScenarioError`` naming it. The keys, their units and defaults are in ``docs/MODEL.md``. The
+``[ppo]`` table (overrides of Table 1 and the run length ``total_frames``) is kept as read here and
+checked by the trainer, which owns those settings (``agents.config``).
 """
 
 from __future__ import annotations
@@ -57,23 +59,6 @@ class Classifier:
 
 
 @dataclass(frozen=True)
-class PPOSettings:
-    """Paper Table 1 under Stable-Baselines3's names, plus the training length in frames."""
-
-    n_steps: int = 2048
-    batch_size: int = 64
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.15
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    n_epochs: int = 10
-    total_frames: int = 20000
-
-
-@dataclass(frozen=True)
 class Scenario:
     name: str
     description: str
@@ -81,10 +66,10 @@ class Scenario:
     reward: Reward
     episode: Episode
     classifier: Classifier
-    ppo: PPOSettings
+    ppo: dict  # the [ppo] table as read: key -> number (agents.config checks it)
 
 
-SECTIONS = {"reward": Reward, "episode": Episode, "classifier": Classifier, "ppo": PPOSettings}
+SECTIONS = {"reward": Reward, "episode": Episode, "classifier": Classifier}
 LABELLINGS = ("gym", "paper")
 
 
@@ -126,11 +111,20 @@ def _section(source: str, name: str, table, cls):
     return cls(**values)
 
 
+def _ppo_table(source: str, table) -> dict:
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{source}: [ppo] must be a table")
+    for key, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{source}: ppo.{key} must be a number, got {value!r}")
+    return dict(table)
+
+
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
-    unknown = sorted(set(data) - set(SECTIONS) - {"name", "description"})
+    unknown = sorted(set(data) - set(SECTIONS) - {"name", "description", "ppo"})
     if unknown:
         raise ScenarioError(
-            f"{source}: unknown key {unknown[0]} (known: name, description, {', '.join(SECTIONS)})"
+            f"{source}: unknown key {unknown[0]} (known: name, description, {', '.join(SECTIONS)}, ppo)"
         )
     if "reward" not in data:
         raise ScenarioError(f"{source}: missing required section [reward]")
@@ -150,6 +144,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         name=str(data.get("name", Path(source).stem)),
         description=str(data.get("description", "")),
         source=source,
+        ppo=_ppo_table(source, data.get("ppo", {})),
         **parts,
     )
 
@@ -159,8 +154,11 @@ def scenario_names() -> list[str]:
     return sorted(p.name.removesuffix(".toml") for p in shipped.iterdir() if p.name.endswith(".toml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A scenario by shipped name (``speed``, ``fuel``, ``fuel-long``) or from a TOML file."""
+def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
+    """A scenario by shipped name (``speed``, ``fuel``, ``fuel-long``) or from a TOML file; a
+    ``Scenario`` is returned as it is."""
+    if isinstance(name_or_path, Scenario):
+        return name_or_path
     path = Path(name_or_path)
     if not path.exists():
         entry = resources.files("vecsim.configs").joinpath("scenarios", f"{name_or_path}.toml")

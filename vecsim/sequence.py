@@ -7,8 +7,8 @@ A sequence file is a JSON list; each slot is an object with (all optional)
     wheels         M voltages in [-1, 1], times the supply voltage (default: all 0)
     magnetorquers  3 dipoles in [-1, 1], times the maximum dipole (default: all 0)
 
-normalised exactly as the environment's action space is. A bad slot is a ``SequenceError`` naming
-the slot index and the field.
+normalised exactly as the environment's action space is (``vecsim.action``). A bad slot is a
+``SequenceError`` naming the slot index and the field.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vecsim.action import ActionLayout
 from vecsim.manifest import Manifest, steps_in
 
 
@@ -38,30 +39,21 @@ class Sequence:
         return len(self.durations)
 
 
-def field_ranges(manifest: Manifest) -> dict:
-    """field -> (width, low, high) of the normalised action, in action-vector order."""
-    return {
-        "thrusters": (manifest.n_thrusters, 0.0, 1.0),
-        "wheels": (manifest.n_wheels, -1.0, 1.0),
-        "magnetorquers": (3, -1.0, 1.0),
-    }
-
-
 def parse_sequence(data, manifest: Manifest, source: str = "<sequence>") -> Sequence:
     """Validate a decoded JSON sequence against ``manifest`` and return it as arrays."""
     if not isinstance(data, list) or not data:
         raise SequenceError(f"{source}: a sequence is a non-empty JSON list of slots, got {data!r}")
-    ranges = field_ranges(manifest)
+    groups = ActionLayout.of(manifest).groups()
     dt = manifest.simulation.dt
     actions, durations = [], []
     for index, slot in enumerate(data):
         where = f"{source}: slot {index}"
         if not isinstance(slot, dict):
             raise SequenceError(f"{where}: must be an object, got {slot!r}")
-        unknown = sorted(set(slot) - set(ranges) - {"duration"})
+        unknown = sorted(set(slot) - set(groups) - {"duration"})
         if unknown:
             raise SequenceError(
-                f"{where}: unknown field {unknown[0]!r} (fields: duration, {', '.join(ranges)})"
+                f"{where}: unknown field {unknown[0]!r} (fields: duration, {', '.join(groups)})"
             )
         duration = slot.get("duration", manifest.simulation.slot_duration)
         if (
@@ -76,7 +68,8 @@ def parse_sequence(data, manifest: Manifest, source: str = "<sequence>") -> Sequ
                 f"{where}, field 'duration': {duration} s is not a whole number of {dt} s steps"
             )
         row = []
-        for name, (width, low, high) in ranges.items():
+        for name, (part, low, high) in groups.items():
+            width = part.stop - part.start
             values = slot.get(name, [0.0] * width)
             if not isinstance(values, list) or len(values) != width:
                 got = f"{len(values)} values" if isinstance(values, list) else repr(values)
@@ -108,12 +101,10 @@ def load_sequence(path: str | Path, manifest: Manifest) -> Sequence:
 
 def sequence_to_json(sequence: Sequence, manifest: Manifest) -> list[dict]:
     """The JSON form of ``sequence`` (what ``load_sequence`` reads back)."""
-    ranges = field_ranges(manifest)
+    groups = ActionLayout.of(manifest).groups()
     slots = []
     for action, duration in zip(sequence.actions, sequence.durations):
-        slot, start = {"duration": float(duration)}, 0
-        for name, (width, _, _) in ranges.items():
-            slot[name] = [float(v) for v in action[start : start + width]]
-            start += width
+        slot = {"duration": float(duration)}
+        slot.update({name: [float(v) for v in action[part]] for name, (part, _, _) in groups.items()})
         slots.append(slot)
     return slots

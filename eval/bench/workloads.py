@@ -2,10 +2,8 @@
 
 ``simulated_responses`` fires one actuation sequence at every candidate configuration of a
 manifest, ``realisations`` noisy spacecraft each, for ``n_problems`` independent draws, and returns
-the gyro rates averaged over each period of ``sample_hz`` (a boxcar: it cuts the white noise by the
-square root of the samples averaged, where picking every n-th sample would keep all of it),
-relative to the first averaged sample, in mrad/s (soft-DTW with gamma of order 1 needs differences
-of order 1), with the true configuration of every series.
+the classifier's series (``vecsim.identification``: 1 s means of the gyro rates, relative to the
+first, in mrad/s), with the true configuration of every series.
 """
 
 from __future__ import annotations
@@ -13,20 +11,22 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from vecsim.action import ActionLayout, thruster_about
 from vecsim.dynamics import Plant, initial_state
+from vecsim.identification import boxcar_means, relative_series
 from vecsim.manifest import Manifest, load_manifest
 from vecsim.noise import draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_sequence
 
-# ten full-duty thruster slots: +pitch, +yaw, -pitch, +roll, -yaw, -roll, then again
-WORKLOAD_THRUSTERS = [1, 2, 4, 0, 5, 3, 1, 2, 4, 0]
+# one full-duty thruster slot about each of these, in turn: +pitch, +yaw, -pitch, +roll, -yaw, -roll
+WORKLOAD_TORQUES = ("+y", "+z", "-y", "+x", "-z", "-x")
 
 
 def workload_actions(manifest: Manifest, n_slots: int = 10) -> torch.Tensor:
-    """(n_slots, A) normalised actions: one thruster at full duty per slot."""
-    actions = torch.zeros(n_slots, manifest.n_thrusters + manifest.n_wheels + 3, dtype=torch.float64)
+    """(n_slots, A) normalised actions: one thruster at full duty per slot (``WORKLOAD_TORQUES``)."""
+    actions = torch.zeros(n_slots, ActionLayout.of(manifest).size, dtype=torch.float64)
     for slot in range(n_slots):
-        actions[slot, WORKLOAD_THRUSTERS[slot % len(WORKLOAD_THRUSTERS)] % manifest.n_thrusters] = 1.0
+        actions[slot, thruster_about(manifest, WORKLOAD_TORQUES[slot % len(WORKLOAD_TORQUES)])] = 1.0
     return actions
 
 
@@ -42,7 +42,7 @@ def simulated_responses(
 
     T is the number of periods of ``sample_hz``, e.g. 50 for ten 5 s slots at 1 Hz.
     """
-    manifest = load_manifest(manifest) if isinstance(manifest, str) else manifest
+    manifest = load_manifest(manifest)
     configs = manifest.configurations
     shape = (n_problems, len(configs), realisations)
     generator = torch.Generator().manual_seed(seed)
@@ -56,7 +56,6 @@ def simulated_responses(
     )  # fmt: skip
     rates = measure_rates(samples.omega, realisation.gyro_bias, manifest.gyro.noise_sigma, generator)
     every = round(manifest.gyro.rate_hz / sample_hz)
-    averaged = rates[..., 1:, :].unflatten(-2, (-1, every)).mean(-2)  # sample 0 is t = 0
-    series = (averaged - averaged[..., :1, :]) * 1e3
+    series = relative_series(boxcar_means(rates[..., 1:, :], every), 1e3)  # sample 0 is t = 0
     labels = torch.arange(len(configs))[None, :, None].expand(shape)
     return series.reshape(n_problems, -1, *series.shape[-2:]).numpy(), labels.reshape(n_problems, -1).numpy()

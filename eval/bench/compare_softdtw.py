@@ -1,6 +1,6 @@
 """Our soft-DTW, barycenters and k-means against tslearn on the same inputs: errors and speed.
 
-    python -m eval.compare_softdtw [--json] [--cases random,env,trace] [--max-iter 10] [--repeats 2]
+    python -m eval.bench.compare_softdtw [--json] [--cases random,env,trace] [--max-iter 10] [--repeats 2]
                                    [--threads 2]
 
 For each case: the largest relative error of our distances (cdist), gradients and barycenter
@@ -36,7 +36,7 @@ from tslearn.metrics import cdist_soft_dtw as ts_cdist
 from tslearn.metrics import soft_dtw as ts_soft_dtw
 from tslearn.metrics import soft_dtw_alignment
 
-from eval.workloads import simulated_responses
+from eval.bench.workloads import simulated_responses
 from vecsim import softdtw
 from vecsim.barycenter import barycenter_objective, softdtw_barycenter
 from vecsim.clustering import SoftDTWKMeans
@@ -231,7 +231,7 @@ def print_table(result: dict) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m eval.compare_softdtw", description=__doc__.split("\n\n")[0]
+        prog="python -m eval.bench.compare_softdtw", description=__doc__.split("\n\n")[0]
     )
     parser.add_argument(
         "--cases", default=",".join(CASES), help=f"comma-separated subset of {','.join(CASES)}"

@@ -5,12 +5,12 @@
     python -m eval.bench train [--json] [--budget-s 600] [--n-steps 20]
 
 ``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes,
-and of the plain per-spacecraft numpy RK4 loop of the same model (``eval.numpy_sim``), on the
+and of the plain per-spacecraft numpy RK4 loop of the same model (``eval.bench.numpy_sim``), on the
 reference deployer with every actuator active (thrusters, wheels and magnetorquers), float64,
 at the manifest's step (0.1 s), gyro sampled every step.
 
 ``env``: environment steps per second of ``DeployerEnv`` (TorchRL, batched) at several numbers of
-environments and of the paper-style reference environment (``eval.reference_env``: numpy one
+environments and of the paper-style reference environment (``eval.bench.reference_env``: numpy one
 spacecraft at a time, tslearn k-means every step), on the default scenario, uniform random
 actions from a fixed seed, ``--steps`` steps each (10 = one full episode, so every series length
 of an episode is clustered), finished environments reset as a collector would. The time is split
@@ -36,16 +36,27 @@ import time
 import numpy as np
 import torch
 
-from eval.numpy_sim import NumpySpacecraft
-from eval.reference_env import ReferenceDeployerEnv
+from eval.bench.numpy_sim import NumpySpacecraft
+from eval.bench.reference_env import ReferenceDeployerEnv
+from vecsim.action import ActionLayout, thruster_about
+from vecsim.core import BatchedSimulator, KMeansClusterer
 from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import load_manifest
 from vecsim.noise import draw_realisation
 from vecsim.rollout import run_slot
 from vecsim.scenario import load_scenario
 
-# one slot with every actuator in use: two thrusters at partial duty, all wheels, all rods
-BENCH_ACTION = [0.0, 0.6, 0.0, 0.0, 0.0, 0.3, 1.0, -0.5, 0.25, 0.8, 1.0, -1.0, 0.5]
+
+def bench_action(manifest) -> np.ndarray:
+    """One slot with every actuator in use (A,): the +pitch thruster at 60% duty and the -yaw one
+    at 30% (through PWM and the valve model), the wheels at 1, -0.5, 0.25, 0.8 (repeated) of the
+    supply voltage, the rods at 1, -1, 0.5 of the maximum dipole."""
+    layout = ActionLayout.of(manifest)
+    action = np.zeros(layout.size)
+    action[thruster_about(manifest, "+y")], action[thruster_about(manifest, "-z")] = 0.6, 0.3
+    action[layout.wheels] = np.resize([1.0, -0.5, 0.25, 0.8], layout.n_wheels)
+    action[layout.magnetorquers] = [1.0, -1.0, 0.5]
+    return action
 
 
 def _best_of(repeats: int, fn) -> float:
@@ -66,7 +77,7 @@ def bench_torch_sim(manifest, batch: int, steps: int, device: str, repeats: int)
         [torch.as_tensor(configs[b % len(configs)].massprops.inertia) for b in range(batch)]
     )
     plant = Plant.build(manifest, inertia.to(device), realisation)
-    action = torch.tensor(BENCH_ACTION, dtype=torch.float64, device=device)
+    action = torch.tensor(bench_action(manifest), dtype=torch.float64, device=device)
     state = initial_state(plant, realisation.omega0)
 
     def run():
@@ -94,7 +105,7 @@ def bench_numpy_sim(manifest, batch: int, steps: int, repeats: int) -> float:
         )
         for b in range(batch)
     ]
-    action = np.array(BENCH_ACTION)
+    action = bench_action(manifest)
 
     def run():
         for craft in crafts:
@@ -144,26 +155,25 @@ def print_sim(result: dict) -> None:
         print(f"{row['batch']:>6} {row['torch_sc_s_per_s']:>14,.0f} {row['speedup_vs_numpy']:>9.1f}")
 
 
-class _Split:
-    """Wall time spent in a core's simulation and clustering, by wrapping the two methods."""
+class Timed:
+    """A simulator or clusterer that counts the wall time spent in its ``method``; every other
+    attribute is the wrapped object's."""
 
-    def __init__(self, core):
-        self.sim = self.cls = 0.0
-        simulate, classify = core._simulate_slot, core._classify
+    def __init__(self, inner, method: str):
+        self.inner, self.method, self.seconds = inner, method, 0.0
 
-        def timed_simulate(action):
+    def __getattr__(self, name):
+        attr = getattr(self.inner, name)
+        if name != self.method:
+            return attr
+
+        def timed(*args, **kwargs):
             start = time.perf_counter()
-            out = simulate(action)
-            self.sim += time.perf_counter() - start
+            out = attr(*args, **kwargs)
+            self.seconds += time.perf_counter() - start
             return out
 
-        def timed_classify():
-            start = time.perf_counter()
-            out = classify()
-            self.cls += time.perf_counter() - start
-            return out
-
-        core._simulate_slot, core._classify = timed_simulate, timed_classify
+        return timed
 
 
 def _random_actions(low: torch.Tensor, high: torch.Tensor, shape: tuple, seed: int) -> torch.Tensor:
@@ -176,8 +186,11 @@ def bench_deployer_env(num_envs: int, steps: int, scenario: str, seed: int) -> d
 
     from vecsim.env import DeployerEnv
 
-    env = DeployerEnv(num_envs=num_envs, scenario=scenario, seed=seed)
-    split = _Split(env.core)
+    settings = load_scenario(scenario).classifier
+    simulator, clusterer = Timed(BatchedSimulator(), "run_slot"), Timed(KMeansClusterer(settings), "labels")
+    env = DeployerEnv(
+        num_envs=num_envs, scenario=scenario, seed=seed, simulator=simulator, clusterer=clusterer
+    )
     actions = _random_actions(env.core.low, env.core.high, (steps, num_envs), seed).float()
     td = env.reset()
     start = time.perf_counter()
@@ -185,7 +198,7 @@ def bench_deployer_env(num_envs: int, steps: int, scenario: str, seed: int) -> d
         td["action"] = actions[k]
         out, td = env.step_and_maybe_reset(td)
     wall = time.perf_counter() - start
-    return _row(f"DeployerEnv x{num_envs}", num_envs * steps, wall, split)
+    return _row(f"DeployerEnv x{num_envs}", num_envs * steps, wall, simulator, clusterer)
 
 
 def bench_reference_env(steps: int, scenario: str, seed: int) -> dict:
@@ -194,26 +207,29 @@ def bench_reference_env(steps: int, scenario: str, seed: int) -> dict:
     env.reset(seed=seed)
     actions = _random_actions(env.core.low, env.core.high, (steps,), seed).numpy()
     env.step(actions[0])  # compiles tslearn's numba kernels outside the timing
+    core = env.core
+    simulator, clusterer = Timed(core.simulator, "run_slot"), Timed(core.clusterer, "labels")
+    core.simulator, core.clusterer = simulator, clusterer
     env.reset(seed=seed)
-    split = _Split(env.core)
     start = time.perf_counter()
     for k in range(steps):
         _, _, terminated, truncated, _ = env.step(actions[k])
         if terminated or truncated:
             env.reset()
     wall = time.perf_counter() - start
-    return _row("reference (numpy + tslearn)", steps, wall, split)
+    return _row("reference (numpy + tslearn)", steps, wall, simulator, clusterer)
 
 
-def _row(name: str, env_steps: int, wall: float, split: _Split) -> dict:
+def _row(name: str, env_steps: int, wall: float, simulator: Timed, clusterer: Timed) -> dict:
+    sim, cls = simulator.seconds, clusterer.seconds
     return {
         "env": name,
         "env_steps": env_steps,
         "wall_s": wall,
         "steps_per_s": env_steps / wall,
-        "simulation_frac": split.sim / wall,
-        "clustering_frac": split.cls / wall,
-        "other_frac": max(0.0, 1.0 - (split.sim + split.cls) / wall),
+        "simulation_frac": sim / wall,
+        "clustering_frac": cls / wall,
+        "other_frac": max(0.0, 1.0 - (sim + cls) / wall),
     }
 
 
@@ -257,13 +273,14 @@ def bench_train(args) -> dict:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from agents.train import build_parser, deterministic_sequence, resolve_config, train
+    from agents.config import make_run_config
+    from agents.evaluate import deterministic_sequence
+    from agents.trainer import train
     from vecsim.core import DeployerCore
 
-    flags = ["--num-envs", "16", "--n-steps", str(args.n_steps), "--seed", str(args.seed),
-             "--scenario", args.scenario, "--total-frames", str(10**9)]  # fmt: skip
-    config = resolve_config(build_parser().parse_args(flags))
-    manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
+    config = make_run_config(scenario=args.scenario, num_envs=16, n_steps=args.n_steps, seed=args.seed,
+                             total_frames=10**9)  # fmt: skip
+    manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
     rows = []
 
     def evaluate(name, frames, train_wall, actions_of):
@@ -285,13 +302,13 @@ def bench_train(args) -> dict:
         train(config, Path(out), progress=False, on_update=on_update)
 
     # Stable-Baselines3 on the reference environment
-    env = ReferenceDeployerEnv(scenario=config["scenario"], seed=args.seed)
-    ppo = config["ppo"]
+    env = ReferenceDeployerEnv(scenario=scenario, seed=args.seed)
+    ppo = config.ppo
     model = PPO(
-        "MlpPolicy", env, n_steps=ppo["n_steps"] * 16, batch_size=ppo["batch_size"],
-        learning_rate=ppo["learning_rate"], gamma=ppo["gamma"], gae_lambda=ppo["gae_lambda"],
-        clip_range=ppo["clip_range"], ent_coef=ppo["ent_coef"], vf_coef=ppo["vf_coef"],
-        max_grad_norm=ppo["max_grad_norm"], n_epochs=ppo["n_epochs"], seed=args.seed, device="cpu",
+        "MlpPolicy", env, n_steps=ppo.n_steps * 16, batch_size=ppo.batch_size,
+        learning_rate=ppo.learning_rate, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda,
+        clip_range=ppo.clip_range, ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef,
+        max_grad_norm=ppo.max_grad_norm, n_epochs=ppo.n_epochs, seed=args.seed, device="cpu",
     )  # fmt: skip
 
     def sb3_actions(slots: torch.Tensor):

@@ -1,0 +1,89 @@
+"""Checkpoints of a training run: written atomically, refused by name when they cannot be used.
+
+``checkpoint.pt`` holds the update and frame counts, the run's configuration, the networks, the
+optimiser, torch's random state and, when the environments live in this process, every
+environment's random streams (``DeployerCore.rng_state``). It is written to a temporary file,
+synced, and renamed over the old one, so a kill never leaves half a checkpoint; it loads with
+``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from agents.config import RunConfig
+
+CHECKPOINT_FORMAT = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used: truncated, corrupted, or from another run's settings."""
+
+
+def save_checkpoint(path: Path, update: int, frames: int, modules: dict, core, config: RunConfig) -> None:
+    """Write the checkpoint (module docstring). ``modules``: actor, critic, optimizer; ``core``:
+    the in-process environments' ``DeployerCore``, or None when they live in collector workers."""
+    streams = core.rng_state() if core is not None else {"noise": [], "kmeans": []}
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "update": update,
+        "frames": frames,
+        "config": json.dumps(config.to_dict(), sort_keys=True),
+        "actor": modules["actor"].state_dict(),
+        "critic": modules["critic"].state_dict(),
+        "optimizer": modules["optimizer"].state_dict(),
+        "torch_rng": torch.get_rng_state(),
+        "env_rng": streams["noise"],
+        "kmeans_rng": streams["kmeans"],
+    }
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    with open(tmp, "rb") as handle:
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, config: RunConfig) -> dict:
+    """Read a checkpoint; refuse (CheckpointError) a missing, truncated, corrupted or foreign one,
+    one saved with other settings, or a ``total_frames`` below what it has trained."""
+    if not path.exists():
+        raise CheckpointError(f"{path}: no checkpoint to resume from")
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as err:  # torch raises several types for a damaged file; none is recoverable
+        raise CheckpointError(
+            f"{path}: unreadable or truncated checkpoint ({type(err).__name__}: {err})"
+        ) from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(
+            f"{path}: not a checkpoint of this trainer "
+            f"(format {state.get('format') if isinstance(state, dict) else None})"
+        )
+    try:
+        saved = RunConfig.from_dict(json.loads(state["config"])).to_dict()
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: its configuration cannot be read ({err})") from None
+    wanted = config.to_dict()
+    # total_frames only says when to stop (the learning rate is constant), so a run may be extended
+    changed = sorted(k for k in wanted if k != "total_frames" and saved.get(k) != wanted[k])
+    if changed:
+        raise CheckpointError(
+            f"{path}: saved with other settings ({', '.join(changed)}); resume with the same flags"
+        )
+    if config.total_frames < state["frames"]:
+        raise CheckpointError(
+            f"{path}: --total-frames {config.total_frames} is below the {state['frames']} frames "
+            "this checkpoint has trained; give at least that many"
+        )
+    return state
+
+
+def restore_rng(state: dict, core) -> None:
+    """Torch's random state and, with ``core``, every environment's streams, from a checkpoint."""
+    torch.set_rng_state(state["torch_rng"])
+    if core is not None:
+        core.load_rng_state({"noise": state["env_rng"], "kmeans": state["kmeans_rng"]})

@@ -1,0 +1,184 @@
+"""The settings of a training run, typed: PPO (paper Table 1) and the run around it.
+
+``PPOConfig`` is the one place that holds Table 1 and the Stable-Baselines3 defaults beside it:
+each field's metadata gives its help text, its source and the range it must lie in. The command's
+flags and ``--help`` (``agents.train``), a scenario's ``[ppo]`` table (which overrides them), the
+checkpoint and the table in ``docs/TRAINING.md`` (``ppo_table``, checked by a test) all derive
+from it. ``RunConfig`` is a whole run: where, how many environments, how long, which PPO.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field, fields
+
+from vecsim.manifest import load_manifest
+from vecsim.scenario import ScenarioError, load_scenario
+
+
+def _setting(default, help: str, source: str, check=None, flag: bool = True):
+    """A PPO field: ``check`` = (text, predicate) states the valid range; ``flag``: settable by
+    a command-line flag and the scenario's [ppo] table."""
+    return field(default=default, metadata={"help": help, "source": source, "check": check, "flag": flag})
+
+
+POSITIVE = ("> 0", lambda v: v > 0)
+AT_LEAST_ONE = (">= 1", lambda v: v >= 1)
+NON_NEGATIVE = (">= 0", lambda v: v >= 0)
+UNIT = ("in (0, 1]", lambda v: 0 < v <= 1)
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters: paper Table 1, the rest Stable-Baselines3 2.x PPO defaults."""
+
+    n_steps: int = _setting(
+        2048, "steps per environment per rollout, as SB3 counts them", "paper Table 1", AT_LEAST_ONE
+    )
+    batch_size: int = _setting(64, "minibatch size", "paper Table 1", AT_LEAST_ONE)
+    learning_rate: float = _setting(3e-4, "Adam learning rate", "paper Table 1", POSITIVE)
+    gamma: float = _setting(0.99, "discount factor", "paper Table 1", UNIT)
+    gae_lambda: float = _setting(0.95, "GAE lambda", "paper Table 1", ("in [0, 1]", lambda v: 0 <= v <= 1))
+    clip_range: float = _setting(0.2, "PPO clip range", "paper Table 1", POSITIVE)
+    ent_coef: float = _setting(0.15, "entropy coefficient", "paper Table 1", NON_NEGATIVE)
+    vf_coef: float = _setting(0.5, "value-loss coefficient", "paper Table 1", NON_NEGATIVE)
+    max_grad_norm: float = _setting(0.5, "gradient-norm clip", "paper Table 1", POSITIVE)
+    n_epochs: int = _setting(10, "passes over each rollout", "Stable-Baselines3 default", AT_LEAST_ONE)
+    hidden: tuple = _setting((64, 64), "hidden layers of the separate policy and value MLPs (tanh)",
+                             "Stable-Baselines3 MlpPolicy", flag=False)  # fmt: skip
+    log_std_init: float = _setting(
+        0.0, "initial log-std of the Gaussian policy", "Stable-Baselines3 default", flag=False
+    )
+    adam_eps: float = _setting(1e-5, "Adam epsilon", "Stable-Baselines3 PPO", flag=False)
+
+
+TYPES = typing.get_type_hints(PPOConfig)
+DEFAULT_TOTAL_FRAMES = 20000  # environment steps of a run whose scenario gives no ppo.total_frames
+FLAGS = [f for f in fields(PPOConfig) if f.metadata["flag"]]  # settable from the command line and [ppo]
+
+
+def ppo_table() -> str:
+    """The Markdown table of PPOConfig's fields, as docs/TRAINING.md shows it."""
+    lines = ["| setting | value | meaning | source |", "| --- | --- | --- | --- |"]
+    for f in fields(PPOConfig):
+        lines.append(f"| `{f.name}` | {f.default} | {f.metadata['help']} | {f.metadata['source']} |")
+    return "\n".join(lines)
+
+
+def _typed(name: str, value, where: str):
+    kind = TYPES[name]
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if isinstance(value, bool) or not isinstance(value, kind):
+        raise ValueError(f"{where} must be {kind.__name__}, got {value!r}")
+    if kind is float and not math.isfinite(value):
+        raise ValueError(f"{where} must be finite, got {value!r}")
+    return value
+
+
+def ppo_config(scenario_ppo: dict, source: str, overrides: dict) -> PPOConfig:
+    """PPOConfig from the defaults, then a scenario's [ppo] table (``source`` names it in errors),
+    then ``overrides`` (flag values; None = not given). Every value is checked against its range."""
+    known = {f.name for f in FLAGS}
+    unknown = sorted(set(scenario_ppo) - known - {"total_frames"})
+    if unknown:
+        raise ScenarioError(
+            f"{source}: unknown key ppo.{unknown[0]} "
+            f"(known keys of [ppo]: {sorted(known | {'total_frames'})})"
+        )
+    values = {}
+    for f in FLAGS:
+        if overrides.get(f.name) is not None:
+            values[f.name] = _typed(f.name, overrides[f.name], "--" + f.name.replace("_", "-"))
+        elif f.name in scenario_ppo:
+            values[f.name] = _typed(f.name, scenario_ppo[f.name], f"{source}: ppo.{f.name}")
+    config = PPOConfig(**values)
+    for f in FLAGS:
+        text, ok = f.metadata["check"]
+        value = getattr(config, f.name)
+        if not ok(value):
+            origin = "--" + f.name.replace("_", "-") if overrides.get(f.name) is not None else f"ppo.{f.name}"
+            raise ValueError(f"{origin} must be {text}, got {value!r}")
+    return config
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One training run. ``scenario`` and ``manifest`` are the files' paths as resolved;
+    ``total_frames`` counts environment steps; ``labelling`` is the scenario's episode labelling,
+    recorded so that a run says which one it used."""
+
+    scenario: str
+    manifest: str
+    num_envs: int
+    total_frames: int
+    seed: int
+    device: str
+    num_collectors: int
+    checkpoint_every: int
+    eval_envs: int
+    ppo: PPOConfig
+    labelling: str
+    n_steps_convention: str = "per environment (SB3)"
+
+    @property
+    def frames_per_update(self) -> int:
+        return self.ppo.n_steps * self.num_envs
+
+    def to_dict(self) -> dict:
+        """Plain data for config.json and the checkpoint."""
+        data = dataclasses.asdict(self)
+        data["ppo"] = {f.name: getattr(self.ppo, f.name) for f in FLAGS}
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict) -> RunConfig:
+        """The inverse of ``to_dict``; PPO fields it lacks take their defaults."""
+        data = dict(data)
+        data["ppo"] = PPOConfig(**data.get("ppo", {}))
+        return cls(**data)
+
+
+def make_run_config(
+    scenario="speed",
+    manifest="deployer",
+    num_envs: int = 16,
+    total_frames: int | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+    num_collectors: int = 1,
+    checkpoint_every: int = 1,
+    eval_envs: int = 8,
+    **ppo,
+) -> RunConfig:
+    """A checked RunConfig: the scenario's [ppo] (and total_frames) overridden by ``ppo`` values
+    that are not None. Bad values raise ValueError (or ScenarioError, ManifestError) naming the
+    flag that sets them."""
+    scenario, manifest = load_scenario(scenario), load_manifest(manifest)
+    config = ppo_config(scenario.ppo, scenario.source, ppo)
+    if total_frames is None:
+        total_frames = scenario.ppo.get("total_frames", DEFAULT_TOTAL_FRAMES)
+        if isinstance(total_frames, bool) or not isinstance(total_frames, int) or total_frames < 1:
+            raise ScenarioError(
+                f"{scenario.source}: ppo.total_frames must be an integer >= 1, got {total_frames!r}"
+            )
+    counts = {"num-envs": num_envs, "total-frames": total_frames, "checkpoint-every": checkpoint_every,
+              "num-collectors": num_collectors, "eval-envs": eval_envs}  # fmt: skip
+    for key, value in counts.items():
+        if value < 1:
+            raise ValueError(f"--{key} must be >= 1, got {value!r}")
+    if num_envs % num_collectors:
+        raise ValueError(f"--num-envs {num_envs} must split evenly over --num-collectors {num_collectors}")
+    rollout = config.n_steps * num_envs
+    if config.batch_size > rollout:
+        raise ValueError(
+            f"--batch-size {config.batch_size} is larger than a rollout ({config.n_steps} steps x "
+            f"{num_envs} environments = {rollout} frames)"
+        )
+    return RunConfig(
+        scenario=scenario.source, manifest=manifest.source, num_envs=num_envs, total_frames=total_frames,
+        seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,
+        eval_envs=eval_envs, ppo=config, labelling=scenario.episode.labelling,
+    )  # fmt: skip

@@ -1,0 +1,61 @@
+"""The figures of a training run: reward against frames and the sequence's actuator use.
+
+``reward.png`` (paper Figs. 11, 13, 15) and ``actuators.png`` (paper Figs. 12, 14, 16), each
+1000 x 700 pixels, with the run and its scenario in the title.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vecsim.action import ActionLayout
+from vecsim.sequence import Sequence
+
+SIZE = (10, 7)  # inches at 100 dpi: 1000 x 700 pixels, as every figure of eval.plots
+
+
+def pyplot():
+    """matplotlib's pyplot on the file-only Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_reward(rows: list[dict], path: Path, title: str) -> None:
+    """Mean episode reward of each update's rollout against frames, from metrics.csv rows."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=SIZE)
+    ax.plot([r["frames"] for r in rows], [r["mean_episode_reward"] for r in rows], marker="o", ms=3)
+    ax.set_xlabel("frames (environment steps)")
+    ax.set_ylabel("mean episode reward")
+    ax.set_title(f"Mean episode reward: {title}")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_actuators(sequence: Sequence, layout: ActionLayout, path: Path, title: str) -> None:
+    """Per slot of the sequence: mean thruster duty, mean |wheel voltage| / Vs, mean |dipole| / m_max."""
+    plt = pyplot()
+    thr, whl, mtq = layout.split(sequence.actions)
+    slots = np.arange(1, len(sequence) + 1)
+    fig, ax = plt.subplots(figsize=SIZE)
+    width = 0.28
+    ax.bar(slots - width, thr.mean(1), width, label="thrusters (mean duty)")
+    ax.bar(slots, np.abs(whl).mean(1), width, label="wheels (mean |V| / Vs)")
+    ax.bar(slots + width, np.abs(mtq).mean(1), width, label="magnetorquers (mean |m| / m_max)")
+    ax.set_xlabel("slot")
+    ax.set_ylabel("utilisation")
+    ax.set_ylim(0, 1.05)
+    ax.set_xticks(slots)
+    ax.set_title(f"Actuator utilisation of the deterministic sequence: {title}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

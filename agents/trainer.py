@@ -1,0 +1,154 @@
+"""The training loop: TorchRL's collector, the PPO update, metrics, checkpoints, and the outputs.
+
+``train(config, out)`` runs (or resumes) the run that ``config`` (``agents.config.RunConfig``)
+describes and writes to ``out``:
+
+    config.json         the run's configuration
+    metrics.csv         one row per update (``agents.metrics``)
+    tb/                 the same as TensorBoard scalars
+    checkpoint.pt       every ``checkpoint_every`` updates (``agents.checkpoint``)
+    best_sequence.json  the deterministic policy's actuation sequence (``agents.evaluate``)
+    classifier.pt       barycenters and open-set threshold of that sequence (``vecsim.calibration``)
+    reward.png          mean episode reward against frames (``agents.figures``)
+    actuators.png       actuator utilisation per slot of the sequence
+    summary.json        what the command prints at the end
+
+Rollouts: every update collects ``n_steps`` steps from each of ``num_envs`` environments (SB3's
+per-environment convention), and every rollout starts from freshly reset environments (TorchRL's
+``reset_at_each_iter``). Resuming restores the networks, the optimiser, torch's and every
+environment's random streams, so a resumed run continues with the same numbers as one never
+interrupted (with collector workers, see ``agents.collectors``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from agents.checkpoint import load_checkpoint, restore_rng, save_checkpoint
+from agents.collectors import make_collector
+from agents.config import RunConfig
+from agents.evaluate import deterministic_sequence, policy_net
+from agents.figures import plot_actuators, plot_reward
+from agents.metrics import METRICS, episode_stats, read_metrics, tensorboard_writer, write_metrics
+from agents.ppo import (
+    make_actor,
+    make_advantage,
+    make_buffer,
+    make_critic,
+    make_loss,
+    make_optimizer,
+    ppo_update,
+)
+from vecsim.calibration import calibrate_classifier
+from vecsim.core import DeployerCore
+from vecsim.env import DeployerEnv
+from vecsim.manifest import load_manifest
+from vecsim.scenario import load_scenario
+from vecsim.sequence import sequence_to_json
+
+
+def train(
+    config: RunConfig,
+    out: Path,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+    on_update=None,
+) -> dict:
+    """Run (or resume) the training described by ``config``; ``stop_after`` ends the run after
+    that many updates in all (to test resuming); ``on_update(update, frames, actor_net)`` is called
+    after every update and ends training when it returns True (benchmarks). Returns the summary."""
+    out.mkdir(parents=True, exist_ok=True)
+    ppo = config.ppo
+    manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
+    torch.manual_seed(config.seed)
+    local = config.num_collectors == 1  # else the environments live in collector workers
+    env = DeployerEnv(  # with collector workers, only its specs are used here
+        config.num_envs if local else 1, manifest, scenario, seed=config.seed, device=config.device
+    )
+    obs_dim, act_dim = 1, env.action_spec.shape[-1]
+    actor, critic = make_actor(obs_dim, act_dim, ppo), make_critic(obs_dim, ppo)
+    loss, advantage = make_loss(actor, critic, ppo), make_advantage(critic, ppo)
+    optimizer = make_optimizer(loss, ppo)
+    frames_per_batch = config.frames_per_update
+    buffer = make_buffer(frames_per_batch, ppo)
+    modules = {"actor": actor, "critic": critic, "optimizer": optimizer}
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    update, frames, rows = 0, 0, []
+    state = None
+    if resume:
+        state = load_checkpoint(out / "checkpoint.pt", config)
+        actor.load_state_dict(state["actor"])
+        critic.load_state_dict(state["critic"])
+        optimizer.load_state_dict(state["optimizer"])
+        update, frames = state["update"], state["frames"]
+        rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
+    total_updates = -(-config.total_frames // frames_per_batch)
+    remaining = total_updates - update
+    if stop_after is not None:
+        remaining = min(remaining, stop_after - update)
+    if remaining > 0:
+        collector = make_collector(config, env, actor, remaining * frames_per_batch, update)
+        # restore the random streams after the collector's own first reset
+        if state is not None:
+            restore_rng(state, env.core if local else None)
+        writer = tensorboard_writer(out)
+        bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
+        for batch in collector:
+            stats = episode_stats(batch)
+            losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
+            if not local:
+                collector.update_policy_weights_()
+            update += 1
+            frames += batch.numel()
+            row = {"update": update, "frames": frames, **stats, **losses}
+            rows.append(row)
+            write_metrics(out / "metrics.csv", rows)
+            if writer is not None:
+                for key in METRICS[2:]:
+                    writer.add_scalar(key, row[key], frames)
+            bar.update(batch.numel())
+            bar.set_postfix(reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
+                            fuel=f"{stats['mean_thruster_cost']:.3f}")  # fmt: skip
+            if update % config.checkpoint_every == 0 or update == total_updates:
+                save_checkpoint(
+                    out / "checkpoint.pt", update, frames, modules, env.core if local else None, config
+                )
+            if on_update is not None and on_update(update, frames, policy_net(actor)):
+                break
+        bar.close()
+        collector.shutdown()
+        if writer is not None:
+            writer.close()
+    if update < total_updates:
+        return {"update": update, "frames": frames, "finished": False}
+    return finish(config, out, actor, rows)
+
+
+def finish(config: RunConfig, out: Path, actor, rows: list[dict]) -> dict:
+    """Best sequence, its score on fresh environments, its classifier, the figures, the summary."""
+    manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
+    evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 1)
+    sequence, score = deterministic_sequence(policy_net(actor), evaluator)
+    (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
+    classifier = calibrate_classifier(
+        manifest, scenario, sequence, realisations=scenario.classifier.realisations
+    )
+    classifier.save(out / "classifier.pt")
+    title = f"{out.name} ({scenario.name}, {manifest.name})"
+    plot_reward(rows, out / "reward.png", title)
+    plot_actuators(sequence, evaluator.layout, out / "actuators.png", title)
+    summary = {
+        "finished": True,
+        "update": len(rows),
+        "frames": int(rows[-1]["frames"]) if rows else 0,
+        "slots": len(sequence),
+        **score,
+        "held_out_accuracy": classifier.calibration["held_out_accuracy"],
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

@@ -1,0 +1,7 @@
+"""``python -m eval.bench {sim,env,train}``: see ``eval.bench.throughput``."""
+
+import sys
+
+from eval.bench.throughput import main
+
+sys.exit(main())

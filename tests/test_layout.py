@@ -1,0 +1,53 @@
+"""The shape of the code: layers import downwards only, the core is used through its public API,
+and the documented Table 1 is the one the trainer uses."""
+
+import ast
+import re
+from pathlib import Path
+
+from agents.config import ppo_table
+
+ROOT = Path(__file__).parents[1]
+PRIVATE_CORE = re.compile(r"\._(generators|kmeans_streams|classify|score|thruster_norm|wheel_norm|inertia|seed)\b")
+
+
+def _modules(*packages):
+    for package in packages:
+        yield from sorted((ROOT / package).rglob("*.py"))
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+    return names
+
+
+def test_no_module_outside_the_core_touches_its_private_attributes():
+    offenders = [
+        f"{path.relative_to(ROOT)}:{n}: {line.strip()}"
+        for path in _modules("vecsim", "agents", "eval", "tests")
+        if path.name != "core.py" and path.name != "test_layout.py"
+        for n, line in enumerate(path.read_text().splitlines(), 1)
+        if PRIVATE_CORE.search(line)
+    ]
+    assert not offenders, "\n".join(offenders)
+
+
+def test_layers_import_downwards_only():
+    """vecsim imports neither agents nor eval; agents does not import eval; nothing in eval
+    imports the training command (agents.train), only the modules it is made of."""
+    for path in _modules("vecsim"):
+        assert not {m for m in _imports(path) if m.split(".")[0] in ("agents", "eval")}, path
+    for path in _modules("agents"):
+        assert not {m for m in _imports(path) if m.split(".")[0] == "eval"}, path
+    for path in _modules("eval"):
+        assert "agents.train" not in _imports(path), path
+
+
+def test_training_doc_shows_the_ppo_config():
+    assert ppo_table() in (ROOT / "docs" / "TRAINING.md").read_text()

@@ -1,0 +1,60 @@
+"""The classifier of a fixed actuation sequence, calibrated by simulation.
+
+After training, the deterministic policy's sequence is fired at every candidate configuration,
+``realisations`` noisy spacecraft each (``sequence_responses``). Since the configuration of each
+simulated response is known, each configuration's barycenter is the soft-DTW barycenter of its
+own responses (no clustering needed); the open-set threshold and the held-out accuracy come from
+as many responses again, drawn with another seed (``calibrate_classifier``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+
+from vecsim.core import DeployerCore
+from vecsim.identification import BarycenterClassifier
+from vecsim.manifest import Manifest
+from vecsim.scenario import Scenario
+from vecsim.sequence import Sequence, sequence_to_json
+
+HELD_OUT_SEED_OFFSET = 1  # the held-out responses use seed + 1 (eval.robustness reuses them at 1x)
+
+
+def sequence_responses(
+    manifest: Manifest, scenario: Scenario, sequence: Sequence, realisations: int, seed: int
+) -> tuple[torch.Tensor, list[str]]:
+    """Classifier inputs (C, R, T, 3) of every candidate configuration of the scenario under
+    ``sequence``, with ``realisations`` noisy spacecraft each, and the configurations' names."""
+    wide = dataclasses.replace(
+        scenario, classifier=dataclasses.replace(scenario.classifier, realisations=realisations)
+    )
+    core = DeployerCore(manifest, wide, num_envs=1, seed=seed)
+    core.reset()
+    for action in sequence.actions:
+        core.advance(torch.as_tensor(action)[None])
+    series = core.series(0)
+    names = [c.name for c in core.configurations]
+    return series.reshape(core.n_configs, realisations, *series.shape[1:]), names
+
+
+def calibrate_classifier(
+    manifest: Manifest, scenario: Scenario, sequence: Sequence, realisations: int = 20, seed: int = 1
+) -> BarycenterClassifier:
+    """Barycenters from ``realisations`` responses per configuration (``seed``), threshold and
+    held-out accuracy from as many more (``seed + HELD_OUT_SEED_OFFSET``)."""
+    train, names = sequence_responses(manifest, scenario, sequence, realisations, seed)
+    held_out, _ = sequence_responses(manifest, scenario, sequence, realisations, seed + HELD_OUT_SEED_OFFSET)
+    labels = [name for name in names for _ in range(realisations)]
+    clf = scenario.classifier
+    stages = scenario.episode.stages or tuple(range(len(manifest.configurations)))
+    return BarycenterClassifier.fit(
+        train.reshape(-1, *train.shape[2:]), labels,
+        gamma=clf.gamma, sample_hz=clf.sample_hz, rate_scale=clf.rate_scale,
+        duration=float(sum(sequence.durations)),
+        X_held_out=held_out.reshape(-1, *held_out.shape[2:]), y_held_out=labels,
+        sequence=sequence_to_json(sequence, manifest),
+        calibration={"manifest": manifest.source, "scenario": scenario.source, "stages": list(stages),
+                     "realisations": realisations, "seed": seed},
+    )  # fmt: skip

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, fields
 
 from vecsim.manifest import load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
+from vecsim.tables import check_table
 
 
 def _setting(default, help: str, source: str, check=None, flag: bool = True):
@@ -81,13 +82,7 @@ def _typed(name: str, value, where: str):
 def ppo_config(scenario_ppo: dict, source: str, overrides: dict) -> PPOConfig:
     """PPOConfig from the defaults, then a scenario's [ppo] table (``source`` names it in errors),
     then ``overrides`` (flag values; None = not given). Every value is checked against its range."""
-    known = {f.name for f in FLAGS}
-    unknown = sorted(set(scenario_ppo) - known - {"total_frames"})
-    if unknown:
-        raise ScenarioError(
-            f"{source}: unknown key ppo.{unknown[0]} "
-            f"(known keys of [ppo]: {sorted(known | {'total_frames'})})"
-        )
+    check_table(source, "ppo", scenario_ppo, {"total_frames", *(f.name for f in FLAGS)}, ScenarioError)
     values = {}
     for f in FLAGS:
         if overrides.get(f.name) is not None:

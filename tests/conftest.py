@@ -1,9 +1,9 @@
 """Shared fixtures: the shipped manifests and a way to edit a manifest's TOML before parsing."""
 
 import copy
+import tomllib
 
 import pytest
-import tomllib
 
 from vecsim.manifest import load_manifest, parse_manifest, resolve_config_path
 

@@ -15,6 +15,12 @@ def test_compare_random_case(capsys):
     assert row["speedup"] == row["tslearn_s"] / row["ours_s"]
 
 
+def test_table_without_kernels(capsys):
+    assert main(["--cases", "random", "--max-iter", "1", "--repeats", "1", "--no-kernels"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[2].startswith("random  1x30x100x3") and "kernel cells/s" not in out
+
+
 def test_kernel_rates_columns():
     rates = kernel_rates(n_pairs=20, length=10, d=2)
     for key in (

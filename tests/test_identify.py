@@ -1,11 +1,11 @@
 """Identification from telemetry: right configuration, open set, CSV round trip, bad telemetry."""
 
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
 from eval.identify import main
 from vecsim.calibration import calibrate_classifier

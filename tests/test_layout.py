@@ -8,7 +8,8 @@ from pathlib import Path
 from agents.config import ppo_table
 
 ROOT = Path(__file__).parents[1]
-PRIVATE_CORE = re.compile(r"\._(generators|kmeans_streams|classify|score|thruster_norm|wheel_norm|inertia|seed)\b")
+PRIVATE = "generators|kmeans_streams|classify|score|thruster_norm|wheel_norm|inertia|seed|env_mask|measure"
+PRIVATE_CORE = re.compile(rf"\._({PRIVATE})\b")
 
 
 def _modules(*packages):

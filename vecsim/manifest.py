@@ -8,12 +8,12 @@ an unknown key, a missing required key, a value of the wrong type or a non-physi
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from vecsim.massprops import (
     Box,
@@ -24,6 +24,7 @@ from vecsim.massprops import (
     configuration,
     deployment_configurations,
 )
+from vecsim.tables import check_table
 
 
 class ManifestError(ValueError):
@@ -226,13 +227,7 @@ def _coerce(source: str, key: str, kind: str, value):
 
 def _section(source: str, name: str, table, schema: dict) -> dict:
     """Validate ``table`` against ``schema``: unknown keys and missing required keys name the key."""
-    if not isinstance(table, dict):
-        raise ManifestError(f"{source}: [{name}] must be a table, got {table!r}")
-    unknown = sorted(set(table) - set(schema))
-    if unknown:
-        raise ManifestError(
-            f"{source}: unknown key {name}.{unknown[0]} (known keys of [{name}]: {sorted(schema)})"
-        )
+    check_table(source, name, table, schema, ManifestError)
     out = {}
     for key, (kind, default) in schema.items():
         if key not in table:
@@ -251,9 +246,7 @@ def _body(source: str, key: str, table) -> Box | Cylinder | PointMass:
     if shape not in BODY_SCHEMA:
         raise ManifestError(f"{source}: {key}.shape must be one of {sorted(BODY_SCHEMA)}, got {shape!r}")
     schema = BODY_SCHEMA[shape]
-    unknown = sorted(set(table) - set(schema) - {"shape"})
-    if unknown:
-        raise ManifestError(f"{source}: unknown key {key}.{unknown[0]} (a {shape} has {sorted(schema)})")
+    check_table(source, key, table, {"shape", *schema}, ManifestError)
     values = {}
     for field_name, kind in schema.items():
         if field_name not in table:
@@ -279,14 +272,7 @@ def _positive(source: str, key: str, value: float, allow_zero: bool = False) -> 
 def _configurations(source: str, bus, payloads: dict, table) -> tuple:
     """Configurations from ``[deployment]``: either ``order`` (stages 0..N) or an explicit list
     ``configurations = [{name = "...", aboard = [...]}, ...]``."""
-    if not isinstance(table, dict):
-        raise ManifestError(f"{source}: [deployment] must be a table, got {table!r}")
-    unknown = sorted(set(table) - {"order", "configurations"})
-    if unknown:
-        raise ManifestError(
-            f"{source}: unknown key deployment.{unknown[0]} "
-            "(known keys of [deployment]: ['configurations', 'order'])"
-        )
+    check_table(source, "deployment", table, {"order", "configurations"}, ManifestError)
     if ("order" in table) == ("configurations" in table):
         raise ManifestError(
             f"{source}: [deployment] needs exactly one of deployment.order or deployment.configurations"
@@ -313,9 +299,7 @@ def _configurations(source: str, bus, payloads: dict, table) -> tuple:
 
 def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
     """Validate a manifest already read from TOML (``data``) and build its configurations."""
-    unknown = sorted(set(data) - TOP_LEVEL)
-    if unknown:
-        raise ManifestError(f"{source}: unknown key {unknown[0]} (known: {sorted(TOP_LEVEL)})")
+    check_table(source, "", data, TOP_LEVEL, ManifestError)
     for required in sorted(TOP_LEVEL - OPTIONAL_SECTIONS - {"name", "description"}):
         if required not in data:
             raise ManifestError(f"{source}: missing required section [{required}]")

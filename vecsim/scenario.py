@@ -10,11 +10,12 @@ checked by the trainer, which owns those settings (``agents.config``).
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import MISSING, dataclass, fields
 from importlib import resources
 from pathlib import Path
 
-import tomllib
+from vecsim.tables import check_table
 
 
 class ScenarioError(ValueError):
@@ -94,14 +95,8 @@ def _typed(source: str, key: str, value, kind: type):
 
 
 def _section(source: str, name: str, table, cls):
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{source}: [{name}] must be a table")
     known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise ScenarioError(
-            f"{source}: unknown key {name}.{unknown[0]} (known keys of [{name}]: {sorted(known)})"
-        )
+    check_table(source, name, table, known, ScenarioError)
     values = {}
     for key, field in known.items():
         if key in table:
@@ -113,7 +108,7 @@ def _section(source: str, name: str, table, cls):
 
 def _ppo_table(source: str, table) -> dict:
     if not isinstance(table, dict):
-        raise ScenarioError(f"{source}: [ppo] must be a table")
+        raise ScenarioError(f"{source}: [ppo] must be a table, got {table!r}")
     for key, value in table.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(f"{source}: ppo.{key} must be a number, got {value!r}")
@@ -121,11 +116,7 @@ def _ppo_table(source: str, table) -> dict:
 
 
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
-    unknown = sorted(set(data) - set(SECTIONS) - {"name", "description", "ppo"})
-    if unknown:
-        raise ScenarioError(
-            f"{source}: unknown key {unknown[0]} (known: name, description, {', '.join(SECTIONS)}, ppo)"
-        )
+    check_table(source, "", data, {"name", "description", "ppo", *SECTIONS}, ScenarioError)
     if "reward" not in data:
         raise ScenarioError(f"{source}: missing required section [reward]")
     parts = {name: _section(source, name, data.get(name, {}), cls) for name, cls in SECTIONS.items()}

@@ -271,21 +271,8 @@ def main(argv=None) -> int:
     }
     if args.json:
         print(json.dumps(result, indent=2))
-    elif result["kernels"] is not None:
-        print_table(result)
     else:
-        print_table(
-            {
-                **result,
-                "kernels": {
-                    "pairs": 0,
-                    "length": 0,
-                    "d": 0,
-                    "tslearn_fwd": float("nan"),
-                    "tslearn_fwd_bwd": float("nan"),
-                },
-            }
-        )
+        print_table(result)  # without the kernel table under --no-kernels
     return 0
 
 

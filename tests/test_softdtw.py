@@ -166,3 +166,20 @@ def test_cuda_matches_cpu():
     reference.sum().backward()
     assert relative(values.cpu().numpy(), reference.detach().numpy()) < 1e-10
     assert relative(xc.grad.cpu().numpy(), xr.grad.numpy()) < 1e-10
+
+
+@pytest.mark.parametrize("backend", ["torch", "kernel"])
+def test_editing_an_input_before_backward_is_an_error(backend):
+    """A single pair's x is laid out without a copy, so the recursion keeps x itself; changing x
+    in place between forward and backward must raise, not silently change the gradient (it did
+    while the layout was kept outside ``ctx.save_for_backward``)."""
+    if backend == "kernel" and softdtw._kernel is None:
+        pytest.skip("the C kernel was not built on this machine")
+    g = torch.Generator().manual_seed(8)
+    leaf = torch.randn(1, 6, 2, dtype=torch.float64, generator=g, requires_grad=True)
+    y = torch.randn(1, 7, 2, dtype=torch.float64, generator=g)
+    x = leaf * 1.0
+    value = soft_dtw(x, y, 0.5, backend=backend)
+    with pytest.raises(RuntimeError, match="inplace"):  # torch refuses the edit itself, or backward
+        x.add_(1.0)
+        value.sum().backward()

@@ -226,14 +226,15 @@ class _SoftDTW(torch.autograd.Function):
         xt, yr = to_layout(x, y)
         forward = _kernel_forward if backend == "kernel" else _forward
         value, rd = forward(xt, yr, gamma, keep)
-        ctx.saved = (xt, yr, rd) if keep else None
+        if keep:  # save_for_backward: an in-place edit of x before backward is an error, not a wrong gradient
+            ctx.save_for_backward(xt, yr, rd)
         ctx.gamma, ctx.swap, ctx.backend = gamma, swap, backend
         return value * gamma
 
     @staticmethod
     def backward(ctx, grad_output):
         backward = _kernel_backward if ctx.backend == "kernel" else _backward
-        grad_xt, grad_yr = backward(*ctx.saved, ctx.gamma)
+        grad_xt, grad_yr = backward(*ctx.saved_tensors, ctx.gamma)
         scale = grad_output[None, None, :]
         grad_x = (grad_xt * scale).permute(2, 0, 1)
         grad_y = (grad_yr * scale).flip(0).permute(2, 0, 1)

@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
+from tslearn.clustering import EmptyClusterError as TslearnEmptyClusterError
 from tslearn.clustering import TimeSeriesKMeans
 from tslearn.datasets import CachedDatasets
 
 from eval.bench.workloads import simulated_responses
-from vecsim.clustering import SoftDTWKMeans
+from vecsim.clustering import EmptyClusterError, SoftDTWKMeans
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +63,33 @@ def test_empty_cluster_restarts_like_tslearn():
     # with k-means++ the same data clusters into its two groups for k = 2
     two = SoftDTWKMeans(n_clusters=2, max_iter=5, random_state=0).fit(X)
     assert adjusted_rand_score(two.labels_, [0] * 5 + [1] * 5) == 1.0
+
+
+def test_empty_cluster_after_the_last_assignment_raises_like_tslearn():
+    """One Lloyd round leaves every cluster a member, but the final assignment with the updated
+    centers empties one (a case found by search, seed 191): tslearn's fit raises, so does ours;
+    fit_batch raises for no problem and marks it."""
+    rng = np.random.default_rng(191)
+    X, init = rng.normal(0, 1, (8, 4, 1)), rng.normal(0, 1.5, (3, 4, 1))
+    with pytest.raises(TslearnEmptyClusterError):
+        TimeSeriesKMeans(n_clusters=3, metric="softdtw", max_iter=1, init=init).fit(X)
+    ours = SoftDTWKMeans(n_clusters=3, max_iter=1, init=init)
+    with pytest.raises(EmptyClusterError, match=r"left cluster\(s\) \[\d\] empty"):
+        ours.fit(X)
+    assert len(set(ours.labels_.tolist())) == 2  # the attributes are set, as tslearn's are
+    batch = SoftDTWKMeans(n_clusters=3, max_iter=1, init=np.stack([init, init])).fit_batch(np.stack([X, X]))
+    assert batch.empty_cluster_.tolist() == [True, True]
+    np.testing.assert_array_equal(batch.labels_[0], ours.labels_)
+
+
+def test_initial_centers_of_another_length_keep_it_like_tslearn(responses):
+    X, _ = responses
+    init = X[0, [0, 10, 20], :20]  # 20 samples for series of 30
+    ref = TimeSeriesKMeans(n_clusters=3, metric="softdtw", max_iter=3, init=init).fit(X[0])
+    ours = SoftDTWKMeans(n_clusters=3, max_iter=3, init=init).fit(X[0])
+    assert ours.cluster_centers_.shape == ref.cluster_centers_.shape == (3, 20, 3)
+    assert adjusted_rand_score(ref.labels_, ours.labels_) == 1.0
+    np.testing.assert_allclose(ours.cluster_centers_, ref.cluster_centers_, rtol=0, atol=1e-8)
 
 
 @pytest.mark.slow

@@ -13,7 +13,12 @@ from its source:
   (``vecsim.barycenter.softdtw_barycenter``, with tslearn's L-BFGS-B and tol 1e-3); stop when the
   inertia changes by less than ``tol``.
 * After the loop the labels are re-assigned with the final centers, while ``inertia_`` keeps the
-  last value computed before the update (tslearn does the same).
+  last value computed before the update (tslearn does the same). When that final assignment
+  leaves a cluster empty, tslearn's ``fit`` raises ``EmptyClusterError`` after setting the
+  labels and centers; ``fit`` here does the same, while ``fit_batch`` raises for no problem and
+  marks those problems in ``empty_cluster_`` (an environment's reward scores its labels as they are).
+* Initial centers may be shorter or longer than the series (soft-DTW compares any lengths); the
+  centers keep their length, as in tslearn.
 
 ``fit_batch`` solves P problems X (P, N, T, d) in lockstep: every soft-DTW of every problem at one
 step is one batched call, while each problem keeps its own random stream, its own restarts and its
@@ -28,6 +33,10 @@ import torch
 
 from vecsim.barycenter import softdtw_barycenter
 from vecsim.softdtw import cdist_soft_dtw
+
+
+class EmptyClusterError(ValueError):
+    """The final assignment left a cluster without members (tslearn's error of the same name)."""
 
 
 def _random_states(random_state, n: int) -> list[np.random.RandomState]:
@@ -72,8 +81,10 @@ class SoftDTWKMeans:
 
     Fitted attributes after ``fit(X)`` with X (n, T, d): ``labels_`` (n,), ``cluster_centers_``
     (k, T, d), ``inertia_`` (float), ``n_iter_`` (int). After ``fit_batch(X)`` with X (P, N, T, d)
-    the same names hold arrays with a leading P axis. ``inertia_`` is inf for a problem whose every
-    initialisation hit an empty cluster.
+    the same names hold arrays with a leading P axis, and ``empty_cluster_`` (P,) marks the
+    problems whose final assignment left a cluster empty (where ``fit`` raises
+    ``EmptyClusterError``). ``inertia_`` is inf for a problem whose every initialisation hit an
+    empty cluster during the iterations.
     """
 
     def __init__(
@@ -100,7 +111,8 @@ class SoftDTWKMeans:
 
     # ------------------------------------------------------------------ public API
     def fit(self, X, y=None) -> SoftDTWKMeans:
-        """Cluster X (n_ts, sz, d)."""
+        """Cluster X (n_ts, sz, d). Raises ``EmptyClusterError`` (with the attributes set) when the
+        final assignment leaves a cluster empty, as tslearn does."""
         X = _as_dataset(X)
         init = self.init if isinstance(self.init, str) else np.asarray(self.init)[None]
         result = self._fit_problems(X[None], _random_states(self.random_state, 1), init)
@@ -111,6 +123,11 @@ class SoftDTWKMeans:
             int(result[3][0]),
         )
         self._batched = False
+        if result[4][0]:
+            empty = sorted(set(range(self.n_clusters)) - set(self.labels_.tolist()))
+            raise EmptyClusterError(
+                f"the final assignment left cluster(s) {empty} empty (tslearn raises the same error here)"
+            )
         return self
 
     def fit_batch(self, X) -> SoftDTWKMeans:
@@ -120,8 +137,8 @@ class SoftDTWKMeans:
             raise ValueError(f"fit_batch needs X of shape (P, N, sz, d), got {tuple(X.shape)}")
         X = X.detach().to(dtype=torch.float64, device="cpu")
         init = self.init if isinstance(self.init, str) else np.asarray(self.init)
-        self.labels_, self.cluster_centers_, self.inertia_, self.n_iter_ = self._fit_problems(
-            X, _random_states(self.random_state, X.shape[0]), init
+        self.labels_, self.cluster_centers_, self.inertia_, self.n_iter_, self.empty_cluster_ = (
+            self._fit_problems(X, _random_states(self.random_state, X.shape[0]), init)
         )
         self._batched = True
         return self
@@ -229,17 +246,21 @@ class SoftDTWKMeans:
             raise ValueError(f"gamma must be > 0, got {self.gamma!r}")
         if not torch.isfinite(X).all():
             raise ValueError("X contains NaN or infinite values")
-        given = None
+        given, length = None, X.shape[2]
         if not isinstance(init, str):
             given = torch.as_tensor(init, dtype=torch.float64)
-            if given.shape != (n_problems, k) + X.shape[2:]:
+            if given.ndim != 4 or given.shape[:2] != (n_problems, k) or given.shape[3] != X.shape[3]:
                 raise ValueError(
-                    f"init must have shape {(k,) + tuple(X.shape[2:])} per problem, got {tuple(given.shape)}"
+                    f"init must have shape ({k}, sz, {X.shape[3]}) per problem (any length sz), "
+                    f"got {tuple(given.shape)}"
                 )
+            if not torch.isfinite(given).all():
+                raise ValueError("init contains NaN or infinite values")
+            length = given.shape[2]
         elif init != "k-means++":
             raise ValueError(f"init must be 'k-means++' or an array of centers, got {init!r}")
 
-        best_centers = torch.zeros(n_problems, k, *X.shape[2:], dtype=torch.float64)
+        best_centers = torch.zeros(n_problems, k, length, X.shape[3], dtype=torch.float64)
         best_inertia = np.full(n_problems, np.inf)
         n_iter = np.zeros(n_problems, dtype=np.int64)
         successes = np.zeros(n_problems, dtype=np.int64)
@@ -266,4 +287,6 @@ class SoftDTWKMeans:
         fitted = np.isfinite(best_inertia)
         centers = torch.where(torch.as_tensor(fitted)[:, None, None, None], best_centers, last_centers)
         labels, _ = self._assign(X, centers)
-        return labels.numpy(), centers.numpy(), best_inertia, n_iter
+        counts = torch.nn.functional.one_hot(labels, k).sum(1)
+        empty = fitted & (counts == 0).any(1).numpy()  # tslearn checks only a successful fit
+        return labels.numpy(), centers.numpy(), best_inertia, n_iter, empty

@@ -94,6 +94,31 @@ def test_zero_action_gives_zero_actuator_torque(deployer):
     torch.testing.assert_close(final.quaternion, state.quaternion, rtol=0, atol=0)
 
 
+def test_wheel_voltage_error_never_exceeds_the_supply(deployer):
+    """A wheel whose voltage error is +5% applies the full supply at full command, not 105% of it;
+    at half command it applies 52.5%. The numpy peer does the same."""
+    from eval.bench.numpy_sim import NumpySpacecraft
+
+    plant = nominal_plant(deployer, batch=1)
+    scale = torch.tensor([[1.05, 0.95, 1.05, 1.0]], dtype=F64)
+    plant = dataclasses.replace(
+        plant, realisation=dataclasses.replace(plant.realisation, wheel_voltage_scale=scale)
+    )
+    action = torch.zeros(1, plant.action_size, dtype=F64)
+    action[0, plant.layout.wheels] = torch.tensor([1.0, -1.0, 0.5, -1.0], dtype=F64)
+    _, voltage, _ = plant.split_action(action)
+    vs = deployer.wheels.supply_voltage
+    torch.testing.assert_close(voltage[0], torch.tensor([vs, -0.95 * vs, 0.525 * vs, -vs], dtype=F64))
+    craft = NumpySpacecraft(
+        deployer, plant.inertia[0].numpy(), np.ones(6), scale[0].numpy(), np.ones(3), np.zeros(3)
+    )
+    craft.reset(np.zeros(3))
+    _, _, energy = craft.run_slot(action[0].numpy(), 20)
+    state = initial_state(plant, torch.zeros(1, 3, dtype=F64))
+    _, _, usage = run_slot(plant, state, action, 20, 1)
+    np.testing.assert_allclose(energy, usage.wheel_energy[0].numpy(), rtol=1e-9)  # as the peer test
+
+
 def test_wheel_spin_up_conserves_total_angular_momentum(deployer):
     plant = nominal_plant(deployer)
     omega0 = torch.tensor([2e-4, -1e-4, 3e-4], dtype=F64)

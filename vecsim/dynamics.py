@@ -177,16 +177,18 @@ class Plant:
         """Physical commands from a normalised action (*S, A) (``vecsim.action``).
 
         Returns the thruster duty (*S, N) in [0, 1], the wheel voltage (*S, M) V and the dipole
-        (*S, 3) A m^2. Each command is clipped to its range (the hardware saturates), then the
-        wheel voltage and the dipole are multiplied by this spacecraft's actuation error. The
-        thrusters' output error multiplies their valve output in ``step``, not the duty.
+        (*S, 3) A m^2. Each command is clipped to its range, then the wheel voltage and the dipole
+        are multiplied by this spacecraft's actuation error; the H-bridge cannot apply more than
+        its supply, so the voltage is clipped to [-Vs, Vs] after its error. The thrusters' output
+        error multiplies their valve output in ``step``, not the duty.
         """
         duty, volts, rods = self.layout.split(action)
         r = self.realisation
         duty = duty.clamp(0.0, 1.0)
-        voltage = volts.clamp(-1.0, 1.0) * self.supply_voltage
+        vs = self.supply_voltage
+        voltage = (volts.clamp(-1.0, 1.0) * vs * r.wheel_voltage_scale).clamp(-vs, vs)
         dipole = rods.clamp(-1.0, 1.0) * self.max_dipole
-        return duty, voltage * r.wheel_voltage_scale, dipole * r.dipole_scale
+        return duty, voltage, dipole * r.dipole_scale
 
 
 def initial_state(plant: Plant, omega0: torch.Tensor, quaternion: torch.Tensor | None = None) -> State:

@@ -125,7 +125,7 @@ class NumpySpacecraft:
         """Advance one step under a normalised action (N + M + 3,); returns (opening, wheel power)."""
         n, m, dt = self.n_thr, self.n_whl, self.dt
         duty = np.clip(action[:n], 0.0, 1.0)
-        voltage = np.clip(action[n : n + m], -1.0, 1.0) * self.Vs * self.v_scale
+        voltage = np.clip(np.clip(action[n : n + m], -1.0, 1.0) * self.Vs * self.v_scale, -self.Vs, self.Vs)
         dipole = np.clip(action[n + m :], -1.0, 1.0) * self.m_max * self.d_scale
         on = duty * self.period
         on = np.where(on < self.min_on, 0.0, on)

@@ -14,9 +14,9 @@ import math
 import typing
 from dataclasses import dataclass, field, fields
 
+from vecsim.files import check_table
 from vecsim.manifest import load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
-from vecsim.tables import check_table
 
 
 def _setting(default, help: str, source: str, check=None, flag: bool = True):

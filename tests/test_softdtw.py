@@ -143,7 +143,7 @@ def test_bad_input_is_named():
         soft_dtw(x[0], x[0])
     with pytest.raises(ValueError, match="must agree on the batch and feature sizes"):
         soft_dtw(x, torch.zeros(2, 5, 2))
-    with pytest.raises(ValueError, match="gamma must be > 0, got 0"):
+    with pytest.raises(ValueError, match="gamma must be a finite number > 0, got 0"):
         soft_dtw(x, x, 0)
     with pytest.raises(ValueError, match="series must not be empty"):
         soft_dtw(torch.zeros(2, 0, 3), x)
@@ -151,6 +151,36 @@ def test_bad_input_is_named():
         soft_dtw(x, x, 1.0, backend="numba")
     with pytest.raises(ValueError, match=r"X and Y must have shapes \(\*P, n, T, d\)"):
         cdist_soft_dtw(torch.zeros(5, 3), None)
+
+
+@pytest.mark.parametrize("backend", ["torch", "kernel"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite_series_and_gamma_are_refused_on_both_backends(backend, bad):
+    """Both backends refuse, where they used to answer differently (a huge finite number on the
+    kernel, NaN on torch); gamma 0 divided by zero and inf gave -inf."""
+    from vecsim.barycenter import softdtw_barycenter
+    from vecsim.clustering import SoftDTWKMeans
+
+    if backend == "kernel" and softdtw._kernel is None:
+        pytest.skip("the C kernel was not built on this machine")
+    x = torch.zeros(2, 5, 3, dtype=torch.float64)
+    y = x.clone()
+    y[1, 2, 0] = bad
+    with pytest.raises(ValueError, match="y contain NaN or infinite values"):
+        soft_dtw(x, y, 1.0, backend=backend)
+    with pytest.raises(ValueError, match="contain NaN or infinite values"):
+        cdist_soft_dtw(y, None, 1.0, backend=backend)
+    for gamma in (0.0, -1.0, bad):
+        with pytest.raises(ValueError, match="gamma must be a finite number > 0"):
+            soft_dtw(x, x, gamma, backend=backend)
+        with pytest.raises(ValueError, match="gamma must be a finite number > 0"):
+            softdtw_barycenter(x, gamma)
+        with pytest.raises(ValueError, match="gamma must be a finite number > 0"):
+            SoftDTWKMeans(n_clusters=2, gamma=gamma).fit(x + torch.arange(2.0)[:, None, None])
+    with pytest.raises(ValueError, match="X contain NaN or infinite values"):
+        softdtw_barycenter(y)
+    with pytest.raises(ValueError, match="expected floating-point x, got torch.int64"):
+        soft_dtw(torch.zeros(2, 5, 3, dtype=torch.int64), x)
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device on this machine")

@@ -24,7 +24,7 @@ import torch
 from scipy.optimize import _lbfgsb
 from threadpoolctl import ThreadpoolController
 
-from vecsim.softdtw import value_and_grad_x
+from vecsim.softdtw import check_gamma, check_series, value_and_grad_x
 
 _controller: ThreadpoolController | None = None
 
@@ -138,6 +138,8 @@ def softdtw_barycenter(
     to scipy's L-BFGS-B exactly as tslearn passes them; ``max_iter=0`` returns ``init``.
     """
     X = torch.as_tensor(X, dtype=torch.float64)
+    check_series(X, "X")
+    gamma = check_gamma(gamma)
     if X.ndim < 3:
         raise ValueError(f"X must have shape (*P, n, T, d), got {tuple(X.shape)}")
     lead, n = X.shape[:-3], X.shape[-3]
@@ -153,6 +155,7 @@ def softdtw_barycenter(
     if init is None:
         init = (weights[..., None, None] * X).sum(-3) / weights.sum(-1)[..., None, None]
     init = torch.as_tensor(init, dtype=torch.float64)
+    check_series(init, "init")
     if init.shape[:-2] != lead or init.shape[-1] != X.shape[-1]:
         raise ValueError(
             f"init must have shape (*P, T, d) = {tuple(lead)} + (T, {X.shape[-1]}), got {tuple(init.shape)}"

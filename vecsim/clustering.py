@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from vecsim.barycenter import softdtw_barycenter
-from vecsim.softdtw import cdist_soft_dtw
+from vecsim.softdtw import cdist_soft_dtw, check_gamma
 
 
 class EmptyClusterError(ValueError):
@@ -242,8 +242,7 @@ class SoftDTWKMeans:
         k = self.n_clusters
         if not 1 <= k <= n:
             raise ValueError(f"n_clusters must be in 1..{n} (the number of series), got {k}")
-        if not self.gamma > 0:
-            raise ValueError(f"gamma must be > 0, got {self.gamma!r}")
+        check_gamma(self.gamma)
         if not torch.isfinite(X).all():
             raise ValueError("X contains NaN or infinite values")
         given, length = None, X.shape[2]

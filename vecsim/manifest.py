@@ -8,13 +8,13 @@ an unknown key, a missing required key, a value of the wrong type or a non-physi
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from vecsim.files import check_table, read_toml
 from vecsim.massprops import (
     Box,
     Configuration,
@@ -24,7 +24,6 @@ from vecsim.massprops import (
     configuration,
     deployment_configurations,
 )
-from vecsim.tables import check_table
 
 
 class ManifestError(ValueError):
@@ -32,6 +31,8 @@ class ManifestError(ValueError):
 
 
 REQUIRED = object()  # marks a required key in the schemas below
+MAX_SLOTS = 1000  # slots an episode; bounds the memory of an episode's response
+MAX_SLOT_STEPS = 100_000  # integration steps a slot; a longer slot is a typo, not a manoeuvre
 
 # section -> {key: (kind, default)}; kinds: "float", "int", "vector3", "matrix", "str", "strings".
 SCHEMA = {
@@ -294,6 +295,17 @@ def _configurations(source: str, bus, payloads: dict, table) -> tuple:
         raise ManifestError(f"{source}: {err}") from None
     if len(configs) < 2:
         raise ManifestError(f"{source}: [deployment] must give at least 2 configurations")
+    for k, config in enumerate(configs):
+        for j in range(k):
+            if configs[j].name == config.name:
+                raise ManifestError(
+                    f"{source}: configurations {j} and {k} have the same name {config.name!r}"
+                )
+            if set(configs[j].aboard) == set(config.aboard):
+                raise ManifestError(
+                    f"{source}: configurations {j} ({configs[j].name!r}) and {k} ({config.name!r}) have the "
+                    f"same payloads aboard {sorted(config.aboard)}: no response can tell them apart"
+                )
     return tuple(configs)
 
 
@@ -347,9 +359,16 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
     sim = sections["simulation"]
     for key in ("dt", "slot_duration", "rate_limit"):
         _positive(source, f"simulation.{key}", sim[key])
-    if sim["max_slots"] < 1:
-        raise ManifestError(f"{source}: simulation.max_slots must be >= 1, got {sim['max_slots']}")
+    if not 1 <= sim["max_slots"] <= MAX_SLOTS:
+        raise ManifestError(
+            f"{source}: simulation.max_slots must be in 1..{MAX_SLOTS}, got {sim['max_slots']}"
+        )
     _check_steps(source, sim, thr, gyro)
+    if sections["noise"]["omega0_sigma"] > sim["rate_limit"]:
+        raise ManifestError(
+            f"{source}: noise.omega0_sigma {sections['noise']['omega0_sigma']} rad/s is above "
+            f"simulation.rate_limit {sim['rate_limit']} rad/s: every episode would start beyond the limit"
+        )
 
     # The rotors' spin-axis inertia is part of the locked-wheel inertia; what is left must still
     # be positive definite (see vecsim.dynamics.Plant).
@@ -376,12 +395,20 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
 
 def steps_in(duration: float, dt: float) -> int | None:
     """Number of whole steps of ``dt`` in ``duration``, or None when it is not a whole number."""
-    n = round(duration / dt)
+    ratio = duration / dt
+    if not math.isfinite(ratio):
+        return None
+    n = round(ratio)
     return n if n >= 1 and abs(n * dt - duration) <= 1e-9 * duration else None
 
 
 def _check_steps(source: str, sim: dict, thr: dict, gyro: dict) -> None:
     dt = sim["dt"]
+    if sim["slot_duration"] / dt > MAX_SLOT_STEPS:
+        raise ManifestError(
+            f"{source}: simulation.slot_duration {sim['slot_duration']} s is more than {MAX_SLOT_STEPS} "
+            f"steps of simulation.dt {dt} s"
+        )
     if steps_in(sim["slot_duration"], dt) is None:
         raise ManifestError(
             f"{source}: simulation.slot_duration {sim['slot_duration']} s is not a whole number of "
@@ -419,8 +446,4 @@ def load_manifest(name_or_path: str | Path | Manifest) -> Manifest:
     if isinstance(name_or_path, Manifest):
         return name_or_path
     path = resolve_config_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ManifestError(f"{path}: not valid TOML: {err}") from None
-    return parse_manifest(data, source=str(path))
+    return parse_manifest(read_toml(path, "manifest", ManifestError), source=str(path))

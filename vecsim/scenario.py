@@ -10,12 +10,11 @@ checked by the trainer, which owns those settings (``agents.config``).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import MISSING, dataclass, fields
 from importlib import resources
 from pathlib import Path
 
-from vecsim.tables import check_table
+from vecsim.files import check_table, read_toml
 
 
 class ScenarioError(ValueError):
@@ -159,8 +158,4 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
                 f"{scenario_names()}"
             )
         path = Path(str(entry))
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: not valid TOML: {err}") from None
-    return parse_scenario(data, source=str(path))
+    return parse_scenario(read_toml(path, "scenario", ScenarioError), source=str(path))

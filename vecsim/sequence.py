@@ -2,7 +2,8 @@
 
 A sequence file is a JSON list; each slot is an object with (all optional)
 
-    duration       s, a whole number of simulation steps (default: the manifest's slot_duration)
+    duration       s, a whole number of simulation steps (default: the manifest's slot_duration);
+                   all slots together at most an episode (max_slots x slot_duration)
     thrusters      N duties in [0, 1]          (default: all 0)
     wheels         M voltages in [-1, 1], times the supply voltage (default: all 0)
     magnetorquers  3 dipoles in [-1, 1], times the maximum dipole (default: all 0)
@@ -13,7 +14,6 @@ normalised exactly as the environment's action space is (``vecsim.action``). A b
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from vecsim.action import ActionLayout
+from vecsim.files import read_json
 from vecsim.manifest import Manifest, steps_in
 
 
@@ -84,19 +85,18 @@ def parse_sequence(data, manifest: Manifest, source: str = "<sequence>") -> Sequ
             row.extend(float(v) for v in values)
         actions.append(row)
         durations.append(float(duration))
+    horizon = manifest.simulation.max_slots * manifest.simulation.slot_duration
+    if sum(durations) > horizon * (1 + 1e-12):
+        raise SequenceError(
+            f"{source}: the slots last {sum(durations):g} s in all, more than an episode of the manifest "
+            f"(max_slots x slot_duration = {horizon:g} s)"
+        )
     return Sequence(actions=np.array(actions), durations=np.array(durations))
 
 
 def load_sequence(path: str | Path, manifest: Manifest) -> Sequence:
     """Read a sequence JSON file (see the module docstring)."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SequenceError(f"{path}: no such sequence file") from None
-    except json.JSONDecodeError as err:
-        raise SequenceError(f"{path}: not valid JSON: {err}") from None
-    return parse_sequence(data, manifest, source=str(path))
+    return parse_sequence(read_json(path, "sequence", SequenceError), manifest, source=str(path))
 
 
 def sequence_to_json(sequence: Sequence, manifest: Manifest) -> list[dict]:

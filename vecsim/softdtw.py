@@ -30,6 +30,8 @@ Shapes: x (B, T1, d), y (B, T2, d); values (B,). float32 and float64, CPU and CU
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 try:
@@ -48,6 +50,26 @@ def _big(dtype: torch.dtype, t1: int, t2: int) -> float:
     return torch.finfo(dtype).max / (8.0 * (t1 + t2 + 2))
 
 
+def check_gamma(gamma) -> float:
+    """gamma as a float, when it is a finite number > 0 (0 divides by zero, inf makes every value -inf)."""
+    try:
+        value = float(gamma)
+    except (TypeError, ValueError):
+        raise ValueError(f"gamma must be a finite number > 0, got {gamma!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"gamma must be a finite number > 0, got {gamma!r}")
+    return value
+
+
+def check_series(x: torch.Tensor, name: str = "series") -> None:
+    """Refuse series that are not floating point or hold NaN or infinite values (the two backends
+    would answer differently: a huge finite number on the kernel, NaN on torch)."""
+    if not x.is_floating_point():
+        raise ValueError(f"expected floating-point {name}, got {x.dtype}")
+    if not torch.isfinite(x).all():
+        raise ValueError(f"{name} contain NaN or infinite values")
+
+
 def _check_pair(x: torch.Tensor, y: torch.Tensor, gamma: float) -> None:
     if x.ndim != 3 or y.ndim != 3:
         raise ValueError(f"x and y must have shape (B, T, d), got {tuple(x.shape)} and {tuple(y.shape)}")
@@ -57,8 +79,8 @@ def _check_pair(x: torch.Tensor, y: torch.Tensor, gamma: float) -> None:
         )
     if x.shape[1] == 0 or y.shape[1] == 0:
         raise ValueError(f"series must not be empty, got lengths {x.shape[1]} and {y.shape[1]}")
-    if not gamma > 0:
-        raise ValueError(f"gamma must be > 0, got {gamma!r}")
+    check_series(x, "x")
+    check_series(y, "y")
 
 
 def _rows(s: int, t1: int, t2: int) -> tuple[int, int]:
@@ -251,8 +273,9 @@ def soft_dtw(x: torch.Tensor, y: torch.Tensor, gamma: float = 1.0, backend: str 
     kernel where it applies, else torch operations), ``"torch"`` or ``"kernel"``.
     """
     x, y = torch.as_tensor(x), torch.as_tensor(y)
+    gamma = check_gamma(gamma)
     _check_pair(x, y, gamma)
-    return _SoftDTW.apply(x, y, float(gamma), _resolve_backend(backend, x))
+    return _SoftDTW.apply(x, y, gamma, _resolve_backend(backend, x))
 
 
 def cdist_soft_dtw(

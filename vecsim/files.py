@@ -1,0 +1,70 @@
+"""Reading the project's input files (manifests, scenarios, sequences, telemetry).
+
+Whatever is wrong with a file, the error names the file and what was expected of it, and is of
+the caller's error class (``ManifestError``, ``ScenarioError``, ...): a directory where a file
+belongs, a binary or non-UTF-8 file, TOML or JSON that does not parse (nested too deep, an
+integer of thousands of digits included), a table with a key it does not know. A UTF-8 byte-order
+mark, as spreadsheets write it, is accepted.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+
+def read_text(path: str | Path, kind: str, error: type[Exception]) -> str:
+    """The text of a UTF-8 file; ``kind`` says what it should be ("manifest", "sequence", ...)."""
+    path = Path(path)
+    if path.is_dir():
+        raise error(f"{path}: is a directory, not a {kind} file")
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{path}: no such {kind} file") from None
+    except OSError as err:
+        raise error(f"{path}: cannot read the {kind} file ({err.strerror})") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise error(
+            f"{path}: not a text file in UTF-8 (byte {err.start} is {data[err.start]:#04x}); a {kind} is text"
+        ) from None
+
+
+def read_toml(path: str | Path, kind: str, error: type[Exception]) -> dict:
+    """A TOML file's tables."""
+    text = read_text(path, kind, error)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise error(f"{path}: not valid TOML: {err}") from None
+    except (ValueError, RecursionError) as err:  # an integer too long to convert, nesting too deep
+        raise error(f"{path}: not valid TOML: {type(err).__name__}: {str(err)[:120]}") from None
+
+
+def read_json(path: str | Path, kind: str, error: type[Exception]):
+    """A JSON file's value."""
+    text = read_text(path, kind, error)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise error(f"{path}: not valid JSON: {err}") from None
+    except RecursionError:
+        raise error(f"{path}: not valid JSON: nested too deep") from None
+    except ValueError as err:  # an integer too long to convert
+        raise error(f"{path}: not valid JSON: {str(err)[:120]}") from None
+
+
+def check_table(source: str, name: str, table, known, error: type[Exception]) -> dict:
+    """``table`` when it is a table whose keys are all in ``known``; else ``error`` naming the file,
+    the table (``name``, dotted; "" for the top level) and the first unknown key."""
+    where = f"[{name}]" if name else "the top level"
+    if not isinstance(table, dict):
+        raise error(f"{source}: {where} must be a table, got {table!r}")
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        key = f"{name}.{unknown[0]}" if name else unknown[0]
+        raise error(f"{source}: unknown key {key} (known keys of {where}: {sorted(known)})")
+    return table

@@ -22,7 +22,7 @@ $(VENV)/.installed: pyproject.toml setup.py vecsim/_softdtw_kernel.c vecsim/_sof
 # per environment), a few minutes on 2 cores; ends with a summary of its best sequence.
 train: $(VENV)/.installed
 	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 3200 --n-steps 20 \
-		--seed 0 --out runs/default
+		--seed 0 --out runs/default --overwrite
 
 test: $(VENV)/.installed
 	$(PY) -m ruff check .

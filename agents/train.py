@@ -9,15 +9,15 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shutil
 import sys
 import time
 from pathlib import Path
 
-import torch
-
 from agents.checkpoint import CheckpointError
 from agents.config import FLAGS, TYPES, RunConfig, make_run_config
-from agents.trainer import train
+from agents.trainer import RUN_FILES, TrainingInterrupted, train
+from vecsim.cli import UsageError, device, output_dir, writable_dir
 from vecsim.manifest import ManifestError
 from vecsim.scenario import ScenarioError
 
@@ -38,15 +38,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the networks, the environments and the sampling"
     )
-    parser.add_argument("--device", default="cpu", help="torch device of the simulation and the networks")
     parser.add_argument(
-        "--out", type=Path, default=Path("runs/train"), help="output folder (default runs/train)"
+        "--device", type=device, default="cpu", help="torch device of the simulation and the networks"
     )
     parser.add_argument(
+        "--out", type=output_dir, default=Path("runs/train"),
+        help="output folder (default runs/train); one that holds files needs --resume or --overwrite",
+    )  # fmt: skip
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument(
         "--resume", action="store_true",
         help="continue from OUT/checkpoint.pt, with the same flags; a larger --total-frames extends "
         "a finished run",
     )  # fmt: skip
+    mode.add_argument(
+        "--overwrite", action="store_true", help="delete what an earlier run left in OUT and start afresh"
+    )
     parser.add_argument(
         "--checkpoint-every", type=int, default=1, help="updates between checkpoints (default 1)"
     )
@@ -82,16 +89,37 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     )  # fmt: skip
 
 
+def prepare_out(out: Path, resume: bool, overwrite: bool) -> None:
+    """Refuse to train into a folder that holds files, unless resuming it or told to overwrite it;
+    with ``overwrite``, remove what a training run writes there (nothing else)."""
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held and not (resume or overwrite):
+        raise UsageError(
+            f"--out {out} already holds {', '.join(held[:4])}{', ...' if len(held) > 4 else ''}: "
+            "give --resume to continue that run, --overwrite to replace it, or another --out"
+        )
+    if overwrite:
+        for name in RUN_FILES:
+            path = out / name
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
+    writable_dir(out, "--out")
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
     try:
         config = resolve_config(args)
-        if args.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"--device {args.device}: CUDA is not available on this machine")
+        prepare_out(args.out, args.resume, args.overwrite)
         start = time.perf_counter()
         summary = train(config, args.out, resume=args.resume, progress=not args.no_progress)
-    except (ManifestError, ScenarioError, CheckpointError, ValueError) as err:
+    except TrainingInterrupted as stop:
+        print(f"interrupted at update {stop.update}; {stop.advice}", file=sys.stderr)
+        return 130
+    except (ManifestError, ScenarioError, CheckpointError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(

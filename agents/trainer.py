@@ -50,6 +50,24 @@ from vecsim.manifest import load_manifest
 from vecsim.scenario import load_scenario
 from vecsim.sequence import sequence_to_json
 
+RUN_FILES = (
+    "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp",
+    "best_sequence.json", "classifier.pt", "reward.png", "actuators.png", "summary.json",
+)  # fmt: skip
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training: ``update`` is the last update done, ``advice`` what resumes it."""
+
+    def __init__(self, update: int, checkpointed: int):
+        super().__init__(update)
+        self.update = update
+        self.advice = (
+            f"--resume continues from update {checkpointed}"
+            if checkpointed
+            else "no checkpoint was written yet"
+        )
+
 
 def train(
     config: RunConfig,
@@ -77,16 +95,17 @@ def train(
     frames_per_batch = config.frames_per_update
     buffer = make_buffer(frames_per_batch, ppo)
     modules = {"actor": actor, "critic": critic, "optimizer": optimizer}
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
     update, frames, rows = 0, 0, []
     state = None
-    if resume:
+    if resume:  # refused (CheckpointError) before anything in out is written
         state = load_checkpoint(out / "checkpoint.pt", config)
         actor.load_state_dict(state["actor"])
         critic.load_state_dict(state["critic"])
         optimizer.load_state_dict(state["optimizer"])
         update, frames = state["update"], state["frames"]
         rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    checkpointed = update
     total_updates = -(-config.total_frames // frames_per_batch)
     remaining = total_updates - update
     if stop_after is not None:
@@ -98,32 +117,39 @@ def train(
             restore_rng(state, env.core if local else None)
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
-        for batch in collector:
-            stats = episode_stats(batch)
-            losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
-            if not local:
-                collector.update_policy_weights_()
-            update += 1
-            frames += batch.numel()
-            row = {"update": update, "frames": frames, **stats, **losses}
-            rows.append(row)
-            write_metrics(out / "metrics.csv", rows)
+        try:
+            for batch in collector:
+                stats = episode_stats(batch)
+                losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
+                if not local:
+                    collector.update_policy_weights_()
+                update += 1
+                frames += batch.numel()
+                row = {"update": update, "frames": frames, **stats, **losses}
+                rows.append(row)
+                write_metrics(out / "metrics.csv", rows)
+                if writer is not None:
+                    for key in METRICS[2:]:
+                        writer.add_scalar(key, row[key], frames)
+                bar.update(batch.numel())
+                bar.set_postfix(
+                    reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
+                    fuel=f"{stats['mean_thruster_cost']:.3f}",
+                )  # fmt: skip
+                if update % config.checkpoint_every == 0 or update == total_updates:
+                    save_checkpoint(
+                        out / "checkpoint.pt", update, frames, modules, env.core if local else None, config
+                    )
+                    checkpointed = update
+                if on_update is not None and on_update(update, frames, policy_net(actor)):
+                    break
+        except KeyboardInterrupt:
+            raise TrainingInterrupted(update, checkpointed) from None
+        finally:
+            bar.close()
+            collector.shutdown()
             if writer is not None:
-                for key in METRICS[2:]:
-                    writer.add_scalar(key, row[key], frames)
-            bar.update(batch.numel())
-            bar.set_postfix(reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
-                            fuel=f"{stats['mean_thruster_cost']:.3f}")  # fmt: skip
-            if update % config.checkpoint_every == 0 or update == total_updates:
-                save_checkpoint(
-                    out / "checkpoint.pt", update, frames, modules, env.core if local else None, config
-                )
-            if on_update is not None and on_update(update, frames, policy_net(actor)):
-                break
-        bar.close()
-        collector.shutdown()
-        if writer is not None:
-            writer.close()
+                writer.close()
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
     return finish(config, out, actor, rows)

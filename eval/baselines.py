@@ -25,16 +25,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
+from eval.runs import RunError, load_run
 from vecsim.action import thruster_about
+from vecsim.cli import input_dir, positive_int
 from vecsim.core import DeployerCore
-from vecsim.manifest import load_manifest
-from vecsim.scenario import load_scenario
-from vecsim.sequence import load_sequence
+from vecsim.manifest import ManifestError, load_manifest
+from vecsim.scenario import ScenarioError, load_scenario
 
 
 def score(core: DeployerCore, sequences: np.ndarray, evals: int) -> tuple[np.ndarray, list[dict], int]:
@@ -70,8 +70,8 @@ def score(core: DeployerCore, sequences: np.ndarray, evals: int) -> tuple[np.nda
     return per(returns), details, steps
 
 
-def run_baselines(args) -> list[dict]:
-    manifest, scenario = load_manifest(args.manifest), load_scenario(args.scenario)
+def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
+    """The table's rows (module docstring); ``ppo_sequence``: a run's best sequence, or None."""
     rng = np.random.default_rng(args.seed)
     probe = DeployerCore(manifest, scenario, 1, seed=args.seed)
     low, high = probe.low.numpy(), probe.high.numpy()
@@ -119,8 +119,8 @@ def run_baselines(args) -> list[dict]:
     pitch[:, thruster_about(manifest, "+y")] = 1.0
     fixed["pitch thruster full"] = pitch
     fixed["null"] = np.zeros((slots, width))
-    if args.run is not None:
-        seq = load_sequence(args.run / "best_sequence.json", manifest).actions
+    if ppo_sequence is not None:
+        seq = ppo_sequence.actions
         padded = np.zeros((slots, width))
         padded[: len(seq)] = seq
         fixed["PPO run"] = padded
@@ -139,26 +139,49 @@ def print_table(rows: list[dict]) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.baselines", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--run", type=Path, default=None, help="training output folder to compare (optional)")
-    parser.add_argument("--manifest", default="deployer", help="manifest (default deployer)")
-    parser.add_argument("--scenario", default="speed", help="scenario (default speed)")
     parser.add_argument(
-        "--budget-steps", type=int, default=3200, help="environment steps per search method (default 3200)"
+        "--run", type=input_dir, default=None,
+        help="training output folder whose best sequence is compared (optional); its manifest and "
+        "scenario are the defaults of the two flags below",
+    )  # fmt: skip
+    parser.add_argument("--manifest", default=None, help="manifest (default: the run's, else deployer)")
+    parser.add_argument("--scenario", default=None, help="scenario (default: the run's, else speed)")
+    parser.add_argument(
+        "--budget-steps", type=positive_int, default=3200,
+        help="environment steps per search method (default 3200)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--population", type=positive_int, default=16, help="sequences scored together (default 16)"
     )
-    parser.add_argument("--population", type=int, default=16, help="sequences scored together (default 16)")
     parser.add_argument(
-        "--evals", type=int, default=2, help="environments that score each sequence (default 2)"
+        "--evals", type=positive_int, default=2, help="environments that score each sequence (default 2)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the searches and the environments")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     args = parser.parse_args(argv)
-    if args.run is not None and not (args.run / "best_sequence.json").exists():
-        print(f"error: {args.run} has no best_sequence.json", file=sys.stderr)
+    try:
+        sequence = None
+        if args.run is not None:
+            run = load_run(args.run, need=("config.json", "best_sequence.json"))
+            for flag, given, own in (("--manifest", args.manifest, run.manifest.source),
+                                     ("--scenario", args.scenario, run.scenario.source)):  # fmt: skip
+                loaded = (
+                    None
+                    if given is None
+                    else (load_manifest if flag == "--manifest" else load_scenario)(given)
+                )
+                if loaded is not None and loaded.source != own:
+                    raise RunError(f"{flag} {given}: the run {args.run} was trained with {own}")
+            manifest, scenario, sequence = run.manifest, run.scenario, run.sequence
+        else:
+            manifest, scenario = (
+                load_manifest(args.manifest or "deployer"),
+                load_scenario(args.scenario or "speed"),
+            )
+        rows = run_baselines(args, manifest, scenario, sequence)
+    except (RunError, ManifestError, ScenarioError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
         return 2
-    if min(args.budget_steps, args.population, args.evals) < 1:
-        print("error: --budget-steps, --population and --evals must be >= 1", file=sys.stderr)
-        return 2
-    rows = run_baselines(args)
     if args.json:
         print(json.dumps(rows, indent=2))
     else:

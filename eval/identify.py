@@ -22,46 +22,72 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from vecsim.cli import UsageError, input_dir, input_file, output_file, positive_float, writable_dir
+from vecsim.files import read_text
 from vecsim.identification import BarycenterClassifier, ClassifierError, TelemetryError, telemetry_series
+
+COLUMNS = ("t", "wx", "wy", "wz")
+
+
+def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        data = np.load(path, allow_pickle=False)
+        files = sorted(data.files)
+        missing = [key for key in ("t", "omega_measured") if key not in files]
+        if missing:
+            raise TelemetryError(f"{path}: npz has no {missing[0]!r} array (arrays: {files})")
+        t, rates = data["t"], data["omega_measured"]
+    except TelemetryError:
+        raise
+    except Exception as err:  # a damaged zip, an object array, a foreign file: numpy raises many types
+        raise TelemetryError(
+            f"{path}: not a readable npz of telemetry ({type(err).__name__}: {err})"
+        ) from None
+    for name, array in (("t", t), ("omega_measured", rates)):
+        if not np.issubdtype(array.dtype, np.number):
+            raise TelemetryError(f"{path}: {name} holds {array.dtype} values, not numbers")
+    if t.ndim != 1 or rates.ndim not in (2, 3):
+        raise TelemetryError(
+            f"{path}: t must be (T,) and omega_measured (T, 3) or (R, T, 3), got {t.shape} and {rates.shape}"
+        )
+    return t.astype(float), (rates[None] if rates.ndim == 2 else rates).astype(float)
+
+
+def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    text = read_text(path, "telemetry CSV", TelemetryError)
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+    if missing:
+        raise TelemetryError(f"{path}: missing column(s) {missing}; the header must be t,wx,wy,wz")
+    rows = []
+    for line, row in enumerate(reader, start=2):
+        try:
+            rows.append([float(row[c]) for c in COLUMNS])
+        except (TypeError, ValueError):
+            raise TelemetryError(f"{path}: line {line}: not a number in {row}") from None
+    if not rows:
+        raise TelemetryError(f"{path}: no samples")
+    array = np.array(rows)
+    return array[:, 0], array[None, :, 1:]
 
 
 def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Times (T,) s and rates (R, T, 3) rad/s from a CSV (one series) or a simulate npz."""
     path = Path(path)
+    if path.is_dir():
+        raise TelemetryError(f"{path}: is a directory, not a telemetry file")
     if not path.exists():
         raise TelemetryError(f"{path}: no such telemetry file")
-    if path.suffix == ".npz":
-        data = np.load(path)
-        for key in ("t", "omega_measured"):
-            if key not in data:
-                raise TelemetryError(f"{path}: npz has no '{key}' array (keys: {sorted(data.files)})")
-        t, rates = np.asarray(data["t"], float), np.asarray(data["omega_measured"], float)
-        if rates.ndim == 2:
-            rates = rates[None]
-    else:
-        with open(path, newline="") as handle:
-            reader = csv.DictReader(handle)
-            missing = [c for c in ("t", "wx", "wy", "wz") if c not in (reader.fieldnames or [])]
-            if missing:
-                raise TelemetryError(f"{path}: missing column(s) {missing}; the header must be t,wx,wy,wz")
-            rows = []
-            for line, row in enumerate(reader, start=2):
-                try:
-                    values = [float(row[c]) for c in ("t", "wx", "wy", "wz")]
-                except (TypeError, ValueError):
-                    raise TelemetryError(f"{path}: line {line}: not a number in {row}") from None
-                rows.append(values)
-        if not rows:
-            raise TelemetryError(f"{path}: no samples")
-        array = np.array(rows)
-        t, rates = array[:, 0], array[None, :, 1:]
+    t, rates = _read_npz(path) if path.suffix.lower() == ".npz" else _read_csv(path)
     if rates.shape[-1] != 3 or rates.shape[-2] != t.shape[0]:
         raise TelemetryError(f"{path}: rates of shape {rates.shape} do not match {t.shape[0]} times")
     bad = np.argwhere(~np.isfinite(rates).all(-1) | ~np.isfinite(t)[None])
@@ -80,6 +106,12 @@ def fit(args) -> int:
     """``fit``: one barycenter per label of the telemetry files, written to ``--out``."""
     if len(args.labels) != len(args.telemetry):
         raise TelemetryError(f"{len(args.telemetry)} telemetry files but {len(args.labels)} labels")
+    samples = args.duration * args.sample_hz
+    if abs(samples - round(samples)) > 1e-9 * max(1.0, samples) or round(samples) < 1:
+        raise UsageError(
+            f"--duration {args.duration:g} s is not a whole number of classifier samples at --sample-hz "
+            f"{args.sample_hz:g} ({samples:g})"
+        )
     groups: dict = {}
     for path, label in zip(args.telemetry, args.labels):
         t, rates = read_telemetry(path)
@@ -94,7 +126,7 @@ def fit(args) -> int:
     classifier = BarycenterClassifier.fit(
         X, y, gamma=args.gamma, sample_hz=args.sample_hz, rate_scale=args.rate_scale, duration=args.duration
     )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    writable_dir(args.out.parent, "--out")
     classifier.save(args.out)
     print(f"classifier of {len(groups)} configurations ({', '.join(groups)}), threshold "
           f"{classifier.threshold:.4g} -> {args.out}")  # fmt: skip
@@ -106,21 +138,35 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("classify", help="which configuration produced this telemetry")
     source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--run", type=Path, help="training output folder holding classifier.pt")
-    source.add_argument("--classifier", type=Path, help="a classifier.pt file")
+    source.add_argument("--run", type=input_dir, help="training output folder holding classifier.pt")
+    source.add_argument("--classifier", type=input_file, help="a classifier.pt file")
     p.add_argument(
-        "--telemetry", type=Path, required=True, help="CSV t,wx,wy,wz (s, rad/s) or a simulate npz"
+        "--telemetry", type=input_file, required=True, help="CSV t,wx,wy,wz (s, rad/s) or a simulate npz"
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("fit", help="build a classifier from labelled telemetry alone")
-    p.add_argument("--telemetry", type=Path, nargs="+", required=True, help="telemetry files")
+    p.add_argument("--telemetry", type=input_file, nargs="+", required=True, help="telemetry files")
     p.add_argument("--labels", nargs="+", required=True, help="configuration name of each file")
-    p.add_argument("--duration", type=float, required=True, help="s of actuation the telemetry covers")
-    p.add_argument("--gamma", type=float, default=0.1, help="soft-DTW gamma (default 0.1)")
-    p.add_argument("--sample-hz", type=float, default=1.0, help="classifier rate (default 1 Hz)")
-    p.add_argument("--rate-scale", type=float, default=1000.0, help="rad/s multiplier (default 1000: mrad/s)")
-    p.add_argument("--out", type=Path, required=True, help="classifier.pt to write")
+    p.add_argument(
+        "--duration", type=positive_float, required=True,
+        help="s of actuation the telemetry covers, a whole number of classifier samples",
+    )  # fmt: skip
+    p.add_argument("--gamma", type=positive_float, default=0.1, help="soft-DTW gamma (default 0.1)")
+    p.add_argument("--sample-hz", type=positive_float, default=1.0, help="classifier rate (default 1 Hz)")
+    p.add_argument(
+        "--rate-scale", type=positive_float, default=1000.0, help="rad/s multiplier (default 1000: mrad/s)"
+    )
+    p.add_argument("--out", type=output_file(".pt"), required=True, help="classifier file to write (.pt)")
     return parser
+
+
+def _strict(value):
+    """``value`` with every non-finite float as None, so that the JSON is strict (no NaN, Infinity)."""
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_strict(v) for v in value]
+    return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
 def main(argv=None) -> int:
@@ -134,11 +180,11 @@ def main(argv=None) -> int:
             t, rates, classifier.duration, classifier.sample_hz, classifier.rate_scale, str(args.telemetry)
         )
         results = classifier.classify(series)
-    except (TelemetryError, ClassifierError) as err:
+    except (TelemetryError, ClassifierError, UsageError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(results if len(results) > 1 else results[0], indent=2))
+        print(json.dumps(_strict(results if len(results) > 1 else results[0]), indent=2, allow_nan=False))
         return 0
     for k, r in enumerate(results):
         head = f"series {k}: " if len(results) > 1 else ""

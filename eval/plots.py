@@ -18,7 +18,6 @@ folder).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -26,12 +25,10 @@ import numpy as np
 
 from agents.figures import SIZE, plot_actuators, plot_reward, pyplot
 from agents.metrics import read_metrics
+from eval.runs import RunError, load_run
 from vecsim.action import AXES, ActionLayout
 from vecsim.calibration import sequence_responses
-from vecsim.identification import BarycenterClassifier
-from vecsim.manifest import load_manifest
-from vecsim.scenario import load_scenario
-from vecsim.sequence import load_sequence
+from vecsim.cli import UsageError, input_dir, output_dir, positive_int, writable_dir
 
 
 def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: str, path: Path) -> None:
@@ -58,39 +55,35 @@ def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: s
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.plots", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--run", type=Path, required=True, help="training output folder")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: the run folder)")
+    parser.add_argument("--run", type=input_dir, required=True, help="training output folder")
+    parser.add_argument("--out", type=output_dir, default=None, help="output folder (default: the run's)")
     parser.add_argument("--prefix", default="", help="put before every file name (default none)")
     parser.add_argument(
-        "--realisations", type=int, default=10, help="responses per configuration (default 10)"
+        "--realisations", type=positive_int, default=10, help="responses per configuration (default 10)"
     )
     parser.add_argument("--seed", type=int, default=3, help="seed of the plotted responses")
     args = parser.parse_args(argv)
-    needed = ("config.json", "classifier.pt", "best_sequence.json", "metrics.csv")
-    missing = [n for n in needed if not (args.run / n).exists()]
-    if missing:
-        print(f"error: {args.run} lacks {missing}", file=sys.stderr)
+    if "/" in args.prefix or "\\" in args.prefix:
+        parser.error(f"argument --prefix: a file name prefix, not a path, got {args.prefix!r}")
+    try:
+        run = load_run(args.run, need=("config.json", "classifier.pt", "best_sequence.json", "metrics.csv"))
+        rows = read_metrics(args.run / "metrics.csv")
+        out = writable_dir(args.out or args.run, "--out")
+        series, _ = sequence_responses(run.manifest, run.scenario, run.sequence, args.realisations, args.seed)
+        clf = run.classifier
+        name = f"{args.run.resolve().name} ({run.scenario.name}, {run.manifest.name})"
+        paths = {
+            k: out / f"{args.prefix}{k}.png" for k in ("responses", "barycenters", "reward", "actuators")
+        }
+        title = f"Responses of every configuration to the sequence (classifier input): {name}"
+        plot_series(series.numpy(), clf.configurations, clf.sample_hz, title, paths["responses"])
+        plot_series(clf.barycenters.numpy()[:, None], clf.configurations, clf.sample_hz,
+                    f"Soft-DTW barycenters of the configurations: {name}", paths["barycenters"])  # fmt: skip
+        plot_reward(rows, paths["reward"], name)
+        plot_actuators(run.sequence, ActionLayout.of(run.manifest), paths["actuators"], name)
+    except (RunError, UsageError, OSError, ValueError, KeyError) as err:
+        print(f"error: {err}", file=sys.stderr)
         return 2
-    out = args.out or args.run
-    out.mkdir(parents=True, exist_ok=True)
-    config = json.loads((args.run / "config.json").read_text())
-    manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
-    sequence = load_sequence(args.run / "best_sequence.json", manifest)
-    classifier = BarycenterClassifier.load(args.run / "classifier.pt")
-    series, _ = sequence_responses(manifest, scenario, sequence, args.realisations, args.seed)
-    names, hz = classifier.configurations, classifier.sample_hz
-    run = f"{args.run.resolve().name} ({scenario.name}, {manifest.name})"
-    paths = {
-        name: out / f"{args.prefix}{name}.png" for name in ("responses", "barycenters", "reward", "actuators")
-    }
-    title = f"Responses of every configuration to the sequence (classifier input): {run}"
-    plot_series(series.numpy(), names, hz, title, paths["responses"])
-    centers = classifier.barycenters.numpy()[:, None]
-    plot_series(
-        centers, names, hz, f"Soft-DTW barycenters of the configurations: {run}", paths["barycenters"]
-    )
-    plot_reward(read_metrics(args.run / "metrics.csv"), paths["reward"], run)
-    plot_actuators(sequence, ActionLayout.of(manifest), paths["actuators"], run)
     print(f"{', '.join(p.name for p in paths.values())} -> {out}")
     return 0
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
 import sys
 from pathlib import Path
@@ -26,12 +25,10 @@ import numpy as np
 import torch
 
 from agents.figures import pyplot
+from eval.runs import RunError, TrainedRun, load_run
 from vecsim.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
-from vecsim.identification import BarycenterClassifier
-from vecsim.manifest import load_manifest
+from vecsim.cli import UsageError, input_dir, number_list, output_dir, positive_int, writable_dir
 from vecsim.noise import scale_noise
-from vecsim.scenario import load_scenario
-from vecsim.sequence import load_sequence
 
 COLUMNS = ["kind", "multiplier", "responses", "correct", "accuracy", "ci_low", "ci_high"]
 
@@ -44,11 +41,12 @@ def wilson(correct: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
-def sweep(run: Path, multipliers: list[float], seeds: int) -> list[dict]:
-    config = json.loads((run / "config.json").read_text())
-    manifest, scenario = load_manifest(config["manifest"]), load_scenario(config["scenario"])
-    classifier = BarycenterClassifier.load(run / "classifier.pt")
-    sequence = load_sequence(run / "best_sequence.json", manifest)
+def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
+    manifest, scenario, sequence, classifier = run.manifest, run.scenario, run.sequence, run.classifier
+    if "realisations" not in classifier.calibration:
+        raise RunError(
+            f"{run.folder / 'classifier.pt'} was not calibrated by simulation (fitted from telemetry?)"
+        )
     realisations = int(classifier.calibration["realisations"])
     rows = []
     for kind in ("sensor", "actuation"):
@@ -95,35 +93,30 @@ def plot(rows: list[dict], out: Path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.robustness", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--run", type=Path, required=True, help="training output folder")
+    parser.add_argument("--run", type=input_dir, required=True, help="training output folder")
     parser.add_argument(
-        "--multipliers", default="1,1.5,2,3,4,5", help="noise multipliers (default 1,1.5,2,3,4,5)"
+        "--multipliers", type=number_list(float), default=[1, 1.5, 2, 3, 4, 5],
+        help="noise multipliers, comma-separated, each > 0 (default 1,1.5,2,3,4,5)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seeds", type=positive_int, default=5, help="independent draws per multiplier (default 5)"
     )
-    parser.add_argument("--seeds", type=int, default=5, help="independent draws per multiplier (default 5)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: the run folder)")
+    parser.add_argument(
+        "--out", type=output_dir, default=None, help="output folder (default: the run folder)"
+    )
     args = parser.parse_args(argv)
     try:
-        multipliers = [float(v) for v in args.multipliers.split(",")]
-    except ValueError:
-        print(
-            f"error: --multipliers must be comma-separated numbers, got {args.multipliers!r}", file=sys.stderr
-        )
+        run = load_run(args.run)
+        rows = sweep(run, args.multipliers, args.seeds)
+        out = writable_dir(args.out or args.run, "--out")
+        with open(out / "robustness.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        plot(rows, out)
+    except (RunError, UsageError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
         return 2
-    missing = [
-        n for n in ("config.json", "classifier.pt", "best_sequence.json") if not (args.run / n).exists()
-    ]
-    if missing or args.seeds < 1 or min(multipliers) <= 0:
-        why = f"{args.run} lacks {missing}" if missing else "--seeds must be >= 1 and multipliers > 0"
-        print(f"error: {why}", file=sys.stderr)
-        return 2
-    out = args.out or args.run
-    out.mkdir(parents=True, exist_ok=True)
-    rows = sweep(args.run, multipliers, args.seeds)
-    with open(out / "robustness.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    plot(rows, out)
     for r in rows:
         print(f"{r['kind']:<9} x{r['multiplier']:<4g} accuracy {r['accuracy']:.3f} "
               f"[{r['ci_low']:.3f}, {r['ci_high']:.3f}] over {r['responses']} responses")  # fmt: skip

@@ -30,10 +30,10 @@ def edited(deployer_data):
     return build
 
 
-@pytest.fixture
-def run_dir(tmp_path):
-    """A training output folder without training: the four-slot thruster sequence as the best
-    sequence, its classifier (6 realisations), the speed scenario's config and two metric rows."""
+def make_run_dir(path):
+    """A training output folder without training, in ``path``: the four-slot thruster sequence as
+    the best sequence, its classifier (6 realisations), the speed scenario's config and two
+    metric rows."""
     import json
     from pathlib import Path
 
@@ -47,15 +47,21 @@ def run_dir(tmp_path):
     sequence = load_sequence(
         Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json", manifest
     )
-    (tmp_path / "config.json").write_text(json.dumps(make_run_config().to_dict()))
-    (tmp_path / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest)))
+    (path / "config.json").write_text(json.dumps(make_run_config().to_dict()))
+    (path / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest)))
     classifier = calibrate_classifier(manifest, load_scenario("speed"), sequence, realisations=6)
-    classifier.save(tmp_path / "classifier.pt")
+    classifier.save(path / "classifier.pt")
     row = dict.fromkeys(
         ["episodes", "mean_final_f1", "success_rate", "mean_episode_slots", "mean_thruster_cost",
          "mean_wheel_cost", "loss_objective", "loss_critic", "loss_entropy", "clip_fraction"], 0.5
     )  # fmt: skip
     rows = [{"update": 1, "frames": 320, "mean_episode_reward": -6.0, **row},
             {"update": 2, "frames": 640, "mean_episode_reward": -5.0, **row}]  # fmt: skip
-    write_metrics(tmp_path / "metrics.csv", rows)
-    return tmp_path
+    write_metrics(path / "metrics.csv", rows)
+    return path
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    """``make_run_dir`` in the test's own folder."""
+    return make_run_dir(tmp_path)

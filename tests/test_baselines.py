@@ -28,9 +28,3 @@ def test_baselines_small_budget(run_dir, capsys):
     assert rows[0]["steps_used"] >= 8  # the searches spend their budget
     # the four-slot thruster sequence of the fixture fires thrusters, at most 4 slots x 5 s
     assert 0.0 < rows[methods.index("PPO run")]["thruster_on_time_s"] <= 20.0
-
-
-def test_bad_arguments(tmp_path, capsys):
-    assert main(["--run", str(tmp_path)]) == 2
-    assert "has no best_sequence.json" in capsys.readouterr().err
-    assert main(["--budget-steps", "0"]) == 2

@@ -19,11 +19,3 @@ def test_bench_sim_reports_torch_and_numpy_rates(capsys):
     for row in result["rows"]:
         assert row["torch_sc_s_per_s"] > 0
         assert abs(row["speedup_vs_numpy"] - row["torch_sc_s_per_s"] / result["numpy_sc_s_per_s"]) < 1e-9
-
-
-def test_bench_refuses_bad_batches(capsys):
-    import pytest
-
-    with pytest.raises(SystemExit):
-        main(["sim", "--batches", "16,0"])
-    assert "batch sizes must be >= 1, got '16,0'" in capsys.readouterr().err

@@ -31,13 +31,3 @@ def test_kernel_rates_columns():
         "ours_torch_fwd",
     ):
         assert rates[key] > 0
-
-
-def test_unknown_case_is_refused(capsys):
-    assert main(["--cases", "nope"]) == 2
-    assert "unknown case(s) ['nope']" in capsys.readouterr().err
-
-
-def test_zero_repeats_is_refused(capsys):
-    assert main(["--cases", "random", "--repeats", "0"]) == 2
-    assert "--repeats must be at least 1, got 0" in capsys.readouterr().err

@@ -37,17 +37,7 @@ def test_sweep_csv_and_figures(run_dir, capsys):
     assert "accuracy" in capsys.readouterr().out
 
 
-def test_wilson_interval_and_bad_input(tmp_path, capsys):
+def test_wilson_interval():
     low, high = wilson(90, 100)
     assert 0.82 < low < 0.9 < high < 0.95
     assert wilson(10, 10)[1] == 1.0
-    assert main(["--run", str(tmp_path)]) == 2
-    assert "lacks ['config.json', 'classifier.pt', 'best_sequence.json']" in capsys.readouterr().err
-
-
-def test_bad_multipliers_are_named(run_dir, capsys):
-    assert main(["--run", str(run_dir), "--multipliers", "1,two"]) == 2
-    assert "--multipliers must be comma-separated numbers, got '1,two'" in capsys.readouterr().err
-    assert main(["--run", str(run_dir), "--multipliers", "0,1"]) == 2
-    assert "multipliers > 0" in capsys.readouterr().err
-    assert not (run_dir / "robustness.csv").exists()  # nothing written

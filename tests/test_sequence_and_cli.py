@@ -105,11 +105,6 @@ def test_simulate_command_writes_the_documented_npz(tmp_path, capsys):
             ["--manifest", "deployer", "--stage", "5", "--sequence", SEQUENCE],
             "stage 5 does not exist",
         ),
-        (
-            ["--manifest", "deployer", "--stage", "0", "--sequence", "missing.json"],
-            "no such sequence file",
-        ),
-        (STAGE0 + ["--realisations", "0"], "--realisations must be >= 1"),
     ],
 )
 def test_simulate_command_errors(tmp_path, capsys, extra, message):

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from vecsim.cli import UsageError, device, input_file, output_file, positive_int, writable_dir
 from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import Manifest, ManifestError, load_manifest
 from vecsim.noise import draw_realisation, measure_rates
@@ -89,9 +90,11 @@ def plot(result: dict, path: Path, title: str) -> None:
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+MAX_OMEGA0 = 1.0  # rad/s, 57 deg/s: ten times any termination limit a deployer would use
 
 
 def _omega0(text: str) -> np.ndarray:
@@ -101,7 +104,23 @@ def _omega0(text: str) -> np.ndarray:
         raise argparse.ArgumentTypeError(f"--omega0 must be X,Y,Z in rad/s, got {text!r}") from None
     if len(values) != 3 or not all(np.isfinite(values)):
         raise argparse.ArgumentTypeError(f"--omega0 must be 3 finite numbers X,Y,Z, got {text!r}")
+    if max(abs(v) for v in values) > MAX_OMEGA0:
+        raise argparse.ArgumentTypeError(
+            f"--omega0 {text}: a component beyond {MAX_OMEGA0} rad/s is not a deployer's rate"
+        )
     return np.array(values)
+
+
+MAX_OUTPUT_BYTES = 2 * 1024**3  # what one simulate call may hold in memory for its output
+
+
+def output_bytes(manifest: Manifest, sequence: Sequence, realisations: int) -> int:
+    """Bytes of the float64 arrays ``simulate`` returns for ``realisations`` spacecraft."""
+    samples = 1 + sum(round(d / manifest.simulation.dt) for d in sequence.durations) // gyro_period_steps(
+        manifest
+    )
+    per_sample = 3 + 3 + 4 + 2 * manifest.n_wheels  # rates measured and true, quaternion, wheels
+    return 8 * realisations * samples * per_sample
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -116,67 +135,75 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--stage", type=int, required=True, help="configuration index (0 = all payloads aboard)"
     )
-    parser.add_argument("--sequence", required=True, help="actuation sequence JSON (see docs/MODEL.md)")
     parser.add_argument(
-        "--omega0",
-        type=_omega0,
-        default=None,
+        "--sequence", type=input_file, required=True, help="actuation sequence JSON (see docs/MODEL.md)"
+    )
+    parser.add_argument(
+        "--omega0", type=_omega0, default=None,
         help="initial body rate X,Y,Z rad/s (default: drawn from the manifest's omega0_sigma)",
-    )
+    )  # fmt: skip
     parser.add_argument(
-        "--realisations",
-        type=int,
-        default=10,
+        "--realisations", type=positive_int, default=10,
         help="noisy simulations of the configuration (default 10)",
-    )
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="seed of every noise draw (default 0)")
     parser.add_argument(
         "--no-noise", action="store_true", help="nominal actuators, no disturbance, perfect gyro"
     )
     parser.add_argument("--float32", action="store_true", help="simulate in float32 (default float64)")
-    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
-    parser.add_argument("--out", required=True, type=Path, help="output npz file")
-    parser.add_argument("--plot", type=Path, default=None, help="also write a PNG of the body rates")
+    parser.add_argument(
+        "--device", type=device, default="cpu", help="torch device: cpu or cuda (default cpu)"
+    )
+    parser.add_argument("--out", required=True, type=output_file(".npz"), help="output file, ending in .npz")
+    parser.add_argument(
+        "--plot", type=output_file(".png", ".pdf", ".svg"), default=None,
+        help="also write a figure of the body rates (.png, .pdf or .svg)",
+    )  # fmt: skip
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if args.realisations < 1:
-        print(f"error: --realisations must be >= 1, got {args.realisations}", file=sys.stderr)
-        return 2
     try:
         manifest = load_manifest(args.manifest)
         config = manifest.configuration(args.stage)
         sequence = load_sequence(args.sequence, manifest)
-        if args.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"--device {args.device}: CUDA is not available on this machine")
+        need = output_bytes(manifest, sequence, args.realisations)
+        if need > MAX_OUTPUT_BYTES:
+            most = args.realisations * MAX_OUTPUT_BYTES // need
+            raise UsageError(
+                f"--realisations {args.realisations} would need {need / 1e9:.1f} GB for this sequence; "
+                f"at most {most} fit in {MAX_OUTPUT_BYTES / 1e9:.1f} GB"
+            )
         result = simulate(
-            manifest,
-            args.stage,
-            sequence,
-            realisations=args.realisations,
-            seed=args.seed,
-            noise=not args.no_noise,
-            omega0=args.omega0,
-            dtype=torch.float32 if args.float32 else torch.float64,
-            device=args.device,
+            manifest, args.stage, sequence, realisations=args.realisations, seed=args.seed,
+            noise=not args.no_noise, omega0=args.omega0,
+            dtype=torch.float32 if args.float32 else torch.float64, device=args.device,
+        )  # fmt: skip
+        bad = [k for k in ("omega_true", "quaternion", "wheel_speed") if not np.isfinite(result[k]).all()]
+        if bad:
+            raise UsageError(
+                f"the simulation diverged ({', '.join(bad)} not finite): the initial rate "
+                f"({'--omega0' if args.omega0 is not None else 'noise.omega0_sigma'}) is too large"
+            )
+        writable_dir(args.out.parent, "--out")
+        with open(args.out, "wb") as handle:  # exactly this file: np.savez would append .npz to a name
+            np.savez(handle, **result)
+        peak = np.abs(result["omega_true"]).max()
+        on_time, energy = result["thruster_on_time"].sum(-1).mean(), result["wheel_energy"].sum(-1).mean()
+        print(
+            f"{manifest.name} stage {args.stage} ({config.name}): {args.realisations} realisations, "
+            f"{len(sequence)} slots, {result['t'][-1]:.1f} s, {len(result['t'])} samples; "
+            f"peak |omega| {peak:.3e} rad/s; thruster on-time {on_time:.2f} s; "
+            f"wheel energy {energy:.3g} J -> {args.out}"
         )
-    except (ManifestError, SequenceError, ValueError) as err:
+        if args.plot is not None:
+            writable_dir(args.plot.parent, "--plot")
+            plot(result, args.plot, f"{manifest.name}: {config.name}")
+            print(f"plot -> {args.plot}")
+    except (ManifestError, SequenceError, UsageError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(args.out, **result)
-    peak = np.abs(result["omega_true"]).max()
-    print(
-        f"{manifest.name} stage {args.stage} ({config.name}): {args.realisations} realisations, "
-        f"{len(sequence)} slots, {result['t'][-1]:.1f} s, {len(result['t'])} samples; "
-        f"peak |omega| {peak:.3e} rad/s; thruster on-time {result['thruster_on_time'].sum(-1).mean():.2f} s; "
-        f"wheel energy {result['wheel_energy'].sum(-1).mean():.3g} J -> {args.out}"
-    )
-    if args.plot is not None:
-        plot(result, args.plot, f"{manifest.name}: {config.name}")
-        print(f"plot -> {args.plot}")
     return 0
 
 

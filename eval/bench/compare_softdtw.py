@@ -39,6 +39,7 @@ from tslearn.metrics import soft_dtw_alignment
 from eval.bench.workloads import simulated_responses
 from vecsim import softdtw
 from vecsim.barycenter import barycenter_objective, softdtw_barycenter
+from vecsim.cli import positive_float, positive_int
 from vecsim.clustering import SoftDTWKMeans
 from vecsim.softdtw import cdist_soft_dtw, soft_dtw
 
@@ -236,18 +237,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--cases", default=",".join(CASES), help=f"comma-separated subset of {','.join(CASES)}"
     )
-    parser.add_argument("--gamma", type=float, default=1.0, help="soft-DTW gamma (default 1.0, tslearn's)")
     parser.add_argument(
-        "--max-iter", type=int, default=10, help="k-means iterations, both sides (default 10)"
+        "--gamma", type=positive_float, default=1.0, help="soft-DTW gamma (default 1.0, tslearn's)"
+    )
+    parser.add_argument(
+        "--max-iter", type=positive_int, default=10, help="k-means iterations, both sides (default 10)"
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the random case and of the initial centers"
     )
     parser.add_argument(
-        "--repeats", type=int, default=2,
+        "--repeats", type=positive_int, default=2,
         help="k-means runs per side, taken in turns; the best time of each is kept (default 2)",
     )  # fmt: skip
-    parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    parser.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     parser.add_argument("--no-kernels", action="store_true", help="skip the cells-per-second measurement")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
@@ -259,9 +262,6 @@ def main(argv=None) -> int:
     unknown = [c for c in cases if c not in CASES]
     if unknown:
         print(f"error: unknown case(s) {unknown}; cases are {', '.join(CASES)}", file=sys.stderr)
-        return 2
-    if args.repeats < 1:
-        print(f"error: --repeats must be at least 1, got {args.repeats}", file=sys.stderr)
         return 2
     torch.set_num_threads(args.threads)
     result = {

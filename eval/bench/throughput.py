@@ -39,12 +39,13 @@ import torch
 from eval.bench.numpy_sim import NumpySpacecraft
 from eval.bench.reference_env import ReferenceDeployerEnv
 from vecsim.action import ActionLayout, thruster_about
+from vecsim.cli import device, number_list, positive_float, positive_int
 from vecsim.core import BatchedSimulator, KMeansClusterer
 from vecsim.dynamics import Plant, initial_state
-from vecsim.manifest import load_manifest
+from vecsim.manifest import ManifestError, load_manifest
 from vecsim.noise import draw_realisation
 from vecsim.rollout import run_slot
-from vecsim.scenario import load_scenario
+from vecsim.scenario import ScenarioError, load_scenario
 
 
 def bench_action(manifest) -> np.ndarray:
@@ -366,41 +367,41 @@ def print_train(result: dict) -> None:
         )
 
 
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError(f"batch sizes must be >= 1, got {text!r}")
-    return values
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="benchmark", required=True)
     p = sub.add_parser("sim", help="simulator throughput against the numpy per-spacecraft loop")
     p.add_argument("--manifest", default="deployer", help="manifest file or shipped name (default deployer)")
-    p.add_argument("--batches", type=_int_list, default=[1, 16, 256, 4096], help="torch batch sizes")
-    p.add_argument("--numpy-batch", type=int, default=16, help="spacecraft the numpy loop runs (default 16)")
-    p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per run (default 5)")
-    p.add_argument("--repeats", type=int, default=3, help="runs per measurement; the best is kept")
-    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
-    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--batches", type=number_list(int), default=[1, 16, 256, 4096], help="torch batch sizes")
+    p.add_argument(
+        "--numpy-batch", type=positive_int, default=16, help="spacecraft the numpy loop runs (default 16)"
+    )
+    p.add_argument(
+        "--seconds", type=positive_float, default=5.0, help="simulated seconds per run (default 5)"
+    )
+    p.add_argument("--repeats", type=positive_int, default=3, help="runs per measurement; the best is kept")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument("--device", type=device, default="cpu", help="torch device (default cpu)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("train", help="time to an F1 = 1 sequence: ours against SB3 on the reference env")
-    p.add_argument("--budget-s", type=float, default=600.0, help="training seconds per stack (default 600)")
-    p.add_argument("--n-steps", type=int, default=20, help="steps per environment per update (default 20)")
+    p.add_argument(
+        "--budget-s", type=positive_float, default=600.0, help="training seconds per stack (default 600)"
+    )
+    p.add_argument(
+        "--n-steps", type=positive_int, default=20, help="steps per environment per update (default 20)"
+    )
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
     p.add_argument("--seed", type=int, default=0, help="seed of both runs")
-    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("env", help="environment steps per second against the reference environment")
-    p.add_argument("--num-envs", type=_int_list, default=[1, 16, 64, 256], help="DeployerEnv batch sizes")
-    p.add_argument("--steps", type=int, default=10, help="steps per run (default 10, one episode)")
+    p.add_argument(
+        "--num-envs", type=number_list(int), default=[1, 16, 64, 256], help="DeployerEnv batch sizes"
+    )
+    p.add_argument("--steps", type=positive_int, default=10, help="steps per run (default 10, one episode)")
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
     p.add_argument("--seed", type=int, default=0, help="seed of the actions and the environments")
-    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
 
@@ -409,13 +410,14 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
     torch.set_num_threads(args.threads)
-    if getattr(args, "device", "cpu").startswith("cuda") and not torch.cuda.is_available():
-        print(f"error: --device {args.device}: CUDA is not available", file=sys.stderr)
-        return 2
     run, show = {"sim": (sim, print_sim), "env": (env, print_env), "train": (bench_train, print_train)}[
         args.benchmark
     ]
-    result = run(args)
+    try:
+        result = run(args)
+    except (ManifestError, ScenarioError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -1,0 +1,345 @@
+"""Every command refuses bad input by name: exit status 2, a message that names the problem, no
+traceback, and nothing the user had is changed.
+
+``CASES`` is the table: (command, arguments, part of the message). A new flag gets its row here.
+Arguments may name the files of the ``bad`` fixture as ``{name}`` (``{run}`` is a small trained
+run folder, whose checksum is compared before and after every case).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents.train import main as train
+from eval.baselines import main as baselines
+from eval.bench.compare_softdtw import main as compare
+from eval.bench.throughput import main as bench
+from eval.identify import main as identify
+from eval.plots import main as plots
+from eval.robustness import main as robustness
+from vecsim.manifest import resolve_config_path
+from vecsim.simulate import main as simulate
+
+ROOT = Path(__file__).parents[1]
+SEQUENCE = str(ROOT / "configs" / "sequences" / "thrusters4.json")
+SIM = ["--manifest", "deployer", "--stage", "0", "--sequence", SEQUENCE]
+TRAIN = ["--num-envs", "2", "--n-steps", "4", "--batch-size", "4", "--total-frames", "8", "--no-progress"]
+CLASSIFY = ["classify", "--run", "{run}", "--telemetry"]
+FIT = ["fit", "--telemetry", "{telemetry}", "--labels", "a", "--out", "{tmp}/c.pt"]
+
+
+def run_command(main, argv) -> tuple[int, str, str]:
+    """Exit status, stdout and stderr of a command run in this process (argparse's SystemExit
+    included; any other exception fails the test with its traceback)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as stop:
+            code = stop.code
+    return code, out.getvalue(), err.getvalue()
+
+
+def checksum(folder: Path) -> str:
+    digest = hashlib.sha256()
+    for path in sorted(folder.rglob("*")):
+        digest.update(str(path.relative_to(folder)).encode())
+        if path.is_file():
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _manifest_with(tmp: Path, name: str, old: str, new: str) -> str:
+    text = resolve_config_path("deployer").read_text()
+    assert old in text
+    path = tmp / f"{name}.toml"
+    path.write_text(text.replace(old, new))
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def bad(tmp_path_factory, run_dir_module):
+    """Bad files of every kind, and the run folder the commands read."""
+    tmp = tmp_path_factory.mktemp("bad")
+    files = {"tmp": str(tmp), "run": str(run_dir_module)}
+    (tmp / "adir").mkdir()
+    files["adir"] = str(tmp / "adir")
+    (tmp / "afile").write_text("x")
+    files["afile"] = str(tmp / "afile")
+    (tmp / "binary.toml").write_bytes(b"\x00\xff\xfe\x89PNG\r\n")
+    files["binary"] = str(tmp / "binary.toml")
+    (tmp / "latin1.json").write_bytes('[{"duration": 5.0}] # caf\xe9'.encode("latin-1"))
+    files["latin1"] = str(tmp / "latin1.json")
+    (tmp / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    files["deep"] = str(tmp / "deep.json")
+    (tmp / "bigint.json").write_text('[{"duration": 1' + "0" * 5000 + "}]")
+    files["bigint"] = str(tmp / "bigint.json")
+    (tmp / "forever.json").write_text('[{"duration": 1e9}]')
+    files["forever"] = str(tmp / "forever.json")
+    (tmp / "latin1.csv").write_bytes("t,wx,wy,wz\n0,0,0,0 # \xe9\n".encode("latin-1"))
+    files["latin1_csv"] = str(tmp / "latin1.csv")
+    (tmp / "corrupt.npz").write_bytes(b"PK\x03\x04 this is not a zip archive")
+    files["corrupt_npz"] = str(tmp / "corrupt.npz")
+    np.savez(
+        tmp / "object.npz", t=np.array([0.0, 0.1]), omega_measured=np.array([{"a": 1}, None], dtype=object)
+    )
+    files["object_npz"] = str(tmp / "object.npz")
+    np.savez(tmp / "strings.npz", t=np.array(["0", "0.1"]), omega_measured=np.zeros((2, 3)))
+    files["string_npz"] = str(tmp / "strings.npz")
+    np.savez(tmp / "four.npz", t=np.arange(5) * 0.1, omega_measured=np.zeros((1, 1, 5, 3)))
+    files["four_npz"] = str(tmp / "four.npz")
+    t = np.arange(201) * 0.1  # 20 s at 10 Hz, the four-slot sequence of the run
+    rows = "".join(f"{v:.1f},0,0,0\n" for v in t)
+    (tmp / "telemetry.csv").write_text("t,wx,wy,wz\n" + rows)
+    files["telemetry"] = str(tmp / "telemetry.csv")
+    files["huge_slot"] = _manifest_with(tmp, "huge_slot", "slot_duration = 5.0", "slot_duration = 1e308")
+    files["wild_rate"] = _manifest_with(tmp, "wild_rate", "omega0_sigma = 1.0e-4", "omega0_sigma = 1e300")
+    files["huge_int"] = _manifest_with(tmp, "huge_int", "max_slots = 10", "max_slots = 1" + "0" * 5000)
+    files["same_name"] = _manifest_with(
+        tmp, "same_name", 'order = ["P1", "P2"]',
+        'configurations = [{name = "A", aboard = ["P1"]}, {name = "A", aboard = ["P2"]}]',
+    )  # fmt: skip
+    files["same_aboard"] = _manifest_with(
+        tmp, "same_aboard", 'order = ["P1", "P2"]',
+        'configurations = [{name = "A", aboard = ["P1"]}, {name = "B", aboard = ["P1"]}]',
+    )  # fmt: skip
+    good = torch.load(run_dir_module / "classifier.pt", weights_only=True)
+    for name, change in {
+        "no_keys": lambda c: c.pop("barycenters"),
+        "gamma0": lambda c: c.update(gamma=0.0),
+        "hz0": lambda c: c.update(sample_hz=0.0),
+        "few_names": lambda c: c.update(configurations=c["configurations"][:1]),
+    }.items():
+        broken = dict(good)
+        change(broken)
+        torch.save(broken, tmp / f"{name}.pt")
+        files[name] = str(tmp / f"{name}.pt")
+    return files
+
+
+@pytest.fixture(scope="module")
+def run_dir_module(tmp_path_factory):
+    """The ``run_dir`` fixture of conftest, built once for this module."""
+    from tests.conftest import make_run_dir
+
+    return make_run_dir(tmp_path_factory.mktemp("run"))
+
+
+CASES = [
+    # vecsim.simulate
+    (simulate, ["--manifest", "{adir}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "is a directory, not a manifest file"),
+    (simulate, ["--manifest", "{binary}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "not a text file in UTF-8"),
+    (simulate, ["--manifest", "{huge_slot}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "simulation.slot_duration 1e+308 s is more than 100000 steps"),
+    (simulate, ["--manifest", "{wild_rate}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "noise.omega0_sigma 1e+300 rad/s is above simulation.rate_limit"),
+    (simulate, ["--manifest", "{huge_int}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "not valid TOML"),
+    (simulate, ["--manifest", "{same_name}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "configurations 0 and 1 have the same name 'A'"),
+    (simulate, ["--manifest", "{same_aboard}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "have the same payloads aboard ['P1']"),
+    (simulate, [*SIM[:5], "{adir}", "--out", "{tmp}/x.npz"], "argument --sequence: {adir} is a directory"),
+    (simulate, [*SIM[:5], "{latin1}", "--out", "{tmp}/x.npz"], "latin1.json: not a text file in UTF-8"),
+    (simulate, [*SIM[:5], "{deep}", "--out", "{tmp}/x.npz"], "not valid JSON: nested too deep"),
+    (simulate, [*SIM[:5], "{bigint}", "--out", "{tmp}/x.npz"], "not valid JSON"),
+    (simulate, [*SIM[:5], "{forever}", "--out", "{tmp}/x.npz"], "more than an episode of the manifest"),
+    (simulate, [*SIM, "--out", "{tmp}/x"], "argument --out: {tmp}/x must end in .npz"),
+    (simulate, [*SIM, "--out", "{adir}"], "argument --out: {adir} must end in .npz"),
+    (simulate, [*SIM, "--out", "{afile}/x.npz"], "{afile} is a file, not a folder"),
+    (simulate, [*SIM, "--out", "/proc/no/x.npz"], "--out /proc/no: cannot create the folder"),
+    (simulate, [*SIM, "--out", "{tmp}/x.npz", "--plot", "{tmp}/p.xyz"], "argument --plot: {tmp}/p.xyz must end in"),
+    (simulate, [*SIM, "--out", "{tmp}/x.npz", "--omega0", "1e300,0,0"], "is not a deployer's rate"),
+    (simulate, [*SIM, "--out", "{tmp}/x.npz", "--omega0", "1,2"], "--omega0 must be 3 finite numbers"),
+    (simulate, [*SIM, "--out", "{tmp}/x.npz", "--realisations", "0"], "argument --realisations: must be an integer >= 1"),
+    (simulate, [*SIM, "--out", "{tmp}/x.npz", "--realisations", "100000000"], "would need"),
+    (simulate, [*SIM, "--out", "{tmp}/x.npz", "--device", "gpu0"], "argument --device: 'gpu0' is not a torch device"),
+    (simulate, ["--manifest", "deployer", "--stage", "5", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
+     "stage 5 does not exist"),
+    (simulate, [*SIM[:5], "{tmp}/missing.json", "--out", "{tmp}/x.npz"], "missing.json: no such file"),
+    # agents.train
+    (train, [*TRAIN, "--out", "{run}"], "already holds"),
+    (train, [*TRAIN, "--out", "{afile}"], "argument --out: {afile} is a file, not a folder"),
+    (train, [*TRAIN, "--out", "{afile}/sub"], "{afile} is a file, not a folder"),
+    (train, [*TRAIN, "--out", "/proc/no/run"], "cannot create the folder"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--device", "gpu0"], "'gpu0' is not a torch device"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--gamma", "1.5"], "--gamma must be in (0, 1], got 1.5"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--clip-range", "-1"], "--clip-range must be > 0, got -1.0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--ent-coef", "nan"], "--ent-coef must be finite"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--batch-size", "100"], "--batch-size 100 is larger than a rollout"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-envs", "0"], "--eval-envs must be >= 1, got 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "0"], "--num-envs must be >= 1, got 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "sprint"], "unknown scenario 'sprint'"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--manifest", "{binary}"], "not a text file in UTF-8"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--resume", "--overwrite"], "not allowed with argument"),
+    # eval.identify
+    (identify, [*CLASSIFY, "{adir}"], "argument --telemetry: {adir} is a directory"),
+    (identify, [*CLASSIFY, "{latin1_csv}"], "not a text file in UTF-8"),
+    (identify, [*CLASSIFY, "{corrupt_npz}"], "not a readable npz of telemetry"),
+    (identify, [*CLASSIFY, "{object_npz}"], "not a readable npz of telemetry"),
+    (identify, [*CLASSIFY, "{string_npz}"], "t holds <U3 values, not numbers"),
+    (identify, [*CLASSIFY, "{four_npz}"], "omega_measured (T, 3) or (R, T, 3)"),
+    (identify, ["classify", "--classifier", "{no_keys}", "--telemetry", "{telemetry}"],
+     "not a classifier of this tool ('barycenters')"),
+    (identify, ["classify", "--classifier", "{gamma0}", "--telemetry", "{telemetry}"],
+     "not a classifier of this tool (gamma must be > 0"),
+    (identify, ["classify", "--classifier", "{hz0}", "--telemetry", "{telemetry}"],
+     "not a classifier of this tool (sample_hz must be > 0"),
+    (identify, ["classify", "--classifier", "{few_names}", "--telemetry", "{telemetry}"],
+     "3 barycenters need as many configuration names"),
+    (identify, ["classify", "--classifier", "{binary}", "--telemetry", "{telemetry}"], "not a classifier of this tool"),
+    (identify, [*FIT, "--duration", "0"], "argument --duration: must be a finite number > 0, got '0'"),
+    (identify, [*FIT, "--duration", "-5"], "argument --duration: must be a finite number > 0"),
+    (identify, [*FIT, "--duration", "nan"], "argument --duration: must be a finite number > 0"),
+    (identify, [*FIT, "--duration", "20.5"], "--duration 20.5 s is not a whole number of classifier samples"),
+    (identify, [*FIT, "--duration", "20", "--sample-hz", "0"], "argument --sample-hz: must be a finite number > 0"),
+    (identify, [*FIT, "--duration", "20", "--gamma", "0"], "argument --gamma: must be a finite number > 0"),
+    (identify, [*FIT, "--duration", "20", "--gamma", "-1"], "argument --gamma: must be a finite number > 0"),
+    (identify, [*FIT, "--duration", "20", "--rate-scale", "0"], "argument --rate-scale: must be a finite number > 0"),
+    (identify, [*FIT, "--duration", "20", "--rate-scale", "nan"], "argument --rate-scale: must be a finite"),
+    (identify, [*FIT[:-1], "{afile}/c.pt", "--duration", "20"], "{afile} is a file, not a folder"),
+    (identify, [*FIT[:-1], "{adir}", "--duration", "20"], "argument --out: {adir} must end in .pt"),
+    # eval.robustness and eval.plots
+    (robustness, ["--run", "{run}", "--multipliers", "nan"], "argument --multipliers: must be finite numbers > 0"),
+    (robustness, ["--run", "{run}", "--multipliers", "1,two"], "must be comma-separated numbers, got '1,two'"),
+    (robustness, ["--run", "{run}", "--multipliers", "0,1"], "must be finite numbers > 0"),
+    (robustness, ["--run", "{run}", "--seeds", "0"], "argument --seeds: must be an integer >= 1"),
+    (robustness, ["--run", "{adir}"], "lacks ['config.json', 'classifier.pt', 'best_sequence.json']"),
+    (robustness, ["--run", "{run}", "--out", "{afile}"], "argument --out: {afile} is a file, not a folder"),
+    (plots, ["--run", "{run}", "--realisations", "0"], "argument --realisations: must be an integer >= 1"),
+    (plots, ["--run", "{afile}"], "argument --run: {afile} is a file, not a folder"),
+    (plots, ["--run", "{run}", "--prefix", "../x"], "a file name prefix, not a path"),
+    # eval.baselines
+    (baselines, ["--manifest", "{binary}"], "not a text file in UTF-8"),
+    (baselines, ["--manifest", "nowhere"], "is neither a file nor a shipped manifest"),
+    (baselines, ["--run", "{adir}"], "lacks ['config.json', 'best_sequence.json']"),
+    (baselines, ["--run", "{run}", "--manifest", "deployer6"], "--manifest deployer6: the run"),
+    (baselines, ["--budget-steps", "0"], "argument --budget-steps: must be an integer >= 1"),
+    # eval.bench and eval.bench.compare_softdtw
+    (bench, ["sim", "--manifest", "{same_name}"], "have the same name 'A'"),
+    (bench, ["sim", "--batches", "16,0"], "argument --batches: must be finite numbers > 0, got '16,0'"),
+    (bench, ["sim", "--device", "gpu0"], "'gpu0' is not a torch device"),
+    (bench, ["sim", "--threads", "0"], "argument --threads: must be an integer >= 1"),
+    (bench, ["env", "--scenario", "sprint", "--num-envs", "1", "--steps", "1"], "unknown scenario 'sprint'"),
+    (bench, ["train", "--budget-s", "0"], "argument --budget-s: must be a finite number > 0"),
+    (compare, ["--gamma", "0"], "argument --gamma: must be a finite number > 0, got '0'"),
+    (compare, ["--threads", "0"], "argument --threads: must be an integer >= 1, got '0'"),
+    (compare, ["--repeats", "0"], "argument --repeats: must be an integer >= 1, got '0'"),
+    (compare, ["--cases", "nope"], "unknown case(s) ['nope']"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "main, argv, message",
+    CASES,
+    ids=[f"{m.__module__.split('.')[-1]}-{k}" for k, (m, _, _) in enumerate(CASES)],
+)
+def test_bad_input_is_refused_by_name(bad, main, argv, message):
+    before = checksum(Path(bad["run"]))
+    code, _, err = run_command(main, [a.format(**bad) for a in argv])
+    assert code == 2, err
+    assert message.format(**bad) in err, err
+    assert "Traceback" not in err
+    assert checksum(Path(bad["run"])) == before  # the run the commands read is untouched
+
+
+def test_a_bom_csv_is_read_as_a_spreadsheet_writes_it(bad, tmp_path):
+    csv = tmp_path / "bom.csv"
+    csv.write_bytes(b"\xef\xbb\xbf" + Path(bad["telemetry"]).read_bytes())
+    code, out, err = run_command(identify, ["classify", "--run", bad["run"], "--telemetry", str(csv)])
+    assert code == 0 and "configuration:" in out, err
+
+
+def test_classify_json_is_strict(bad):
+    """A classifier of one configuration has no margin: JSON null, not Infinity."""
+    one = torch.load(Path(bad["run"]) / "classifier.pt", weights_only=True)
+    one.update(configurations=one["configurations"][:1], barycenters=one["barycenters"][:1])
+    path = Path(bad["tmp"]) / "one.pt"
+    torch.save(one, path)
+    code, out, err = run_command(identify, ["classify", "--classifier", str(path), "--telemetry", bad["telemetry"],
+                                            "--json"])  # fmt: skip
+    assert code == 0, err
+    assert (
+        json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))["margin"]
+        is None
+    )
+
+
+def test_training_into_a_finished_run_is_refused_and_changes_nothing(bad, tmp_path):
+    """Without --resume or --overwrite the run stays as it was; a refused --resume (other
+    settings) does not rewrite its config.json; --overwrite starts afresh."""
+    out = tmp_path / "run"
+    assert run_command(train, [*TRAIN, "--out", str(out)])[0] == 0
+    before = checksum(out)
+    code, _, err = run_command(train, [*TRAIN, "--out", str(out)])
+    assert code == 2 and "give --resume to continue that run, --overwrite to replace it" in err
+    code, _, err = run_command(train, [*TRAIN, "--out", str(out), "--resume", "--num-envs", "4"])
+    assert code == 2 and "saved with other settings (num_envs)" in err
+    assert checksum(out) == before
+    (out / "tb" / "stale").write_text("an old event file")
+    assert run_command(train, [*TRAIN, "--out", str(out), "--overwrite"])[0] == 0
+    assert not (out / "tb" / "stale").exists() and (out / "summary.json").exists()
+
+
+def test_run_files_of_different_manifests_are_refused(bad, tmp_path):
+    """config.json that names another manifest than the classifier's: the eval commands refuse to
+    simulate one against the other (they used to report an accuracy of 0.143 with exit 0)."""
+    import shutil
+
+    run = tmp_path / "mixed"
+    shutil.copytree(bad["run"], run)
+    config = json.loads((run / "config.json").read_text())
+    config["manifest"] = str(resolve_config_path("deployer6"))
+    (run / "config.json").write_text(json.dumps(config))
+    for main in (robustness, plots):
+        code, _, err = run_command(main, ["--run", str(run)])
+        assert code == 2 and "not the files of one run" in err, err
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_training_says_how_to_resume(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "agents.train", *TRAIN, "--total-frames", "400", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "checkpoint.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("interrupted at update ")
+    assert "--resume continues from update" in err
+
+
+@pytest.mark.parametrize(
+    "module, argv",
+    [
+        ("vecsim.simulate", [*SIM, "--out", "x"]),
+        ("agents.train", ["--num-envs", "0"]),
+        ("eval.identify", ["classify", "--run", "nowhere", "--telemetry", "x.csv"]),
+        ("eval.robustness", ["--run", "nowhere"]),
+        ("eval.plots", ["--run", "nowhere"]),
+        ("eval.baselines", ["--evals", "0"]),
+        ("eval.bench", ["sim", "--threads", "0"]),
+        ("eval.bench.compare_softdtw", ["--gamma", "-1"]),
+    ],
+)
+def test_every_command_as_python_dash_m(module, argv, tmp_path):
+    """The same refusals through ``python -m``: exit status 2, one error, no traceback."""
+    done = subprocess.run([sys.executable, "-m", module, *argv], cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr, done.stderr

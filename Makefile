@@ -8,7 +8,7 @@ TORCH_PIN := torch==2.13.0
 # PyTorch CPU index (never an unpinned torch, which would pull a CUDA build of several GB).
 TORCH_CPU_INDEX := https://download.pytorch.org/whl/cpu
 
-.PHONY: train test lint bench clean-venv
+.PHONY: train test lint bench figures clean-venv
 
 $(VENV)/.installed: pyproject.toml setup.py vecsim/_softdtw_kernel.c vecsim/_softdtw_kernel.h
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,23 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) -m eval.bench sim
+
+# Every figure of docs/ from its named run: runs/default (make train), runs/speed-50 and
+# runs/fuel-50 (the 50-update runs of docs/RESULTS.md, about 6 minutes each here). A run that is
+# missing is trained first; one that exists is only plotted.
+FIGURES := docs/figures
+runs/default/summary.json: | $(VENV)/.installed
+	$(MAKE) train
+runs/%-50/summary.json: | $(VENV)/.installed
+	$(PY) -m agents.train --num-envs 16 --scenario $* --n-steps 20 --total-frames 16000 --seed 0 \
+		--out runs/$*-50 --overwrite --no-progress
+
+figures: runs/default/summary.json runs/speed-50/summary.json runs/fuel-50/summary.json
+	rm -f $(FIGURES)/*.png $(FIGURES)/robustness.csv
+	$(PY) -m eval.plots --run runs/default --out $(FIGURES) --prefix default_
+	$(PY) -m eval.plots --run runs/speed-50 --out $(FIGURES) --prefix speed-50_
+	$(PY) -m eval.plots --run runs/fuel-50 --out $(FIGURES) --prefix fuel-50_
+	$(PY) -m eval.robustness --run runs/default --seeds 3 --out $(FIGURES)
 
 clean-venv:
 	rm -rf $(VENV)

@@ -67,7 +67,8 @@ def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
     return rows
 
 
-def plot(rows: list[dict], out: Path) -> None:
+def plot(rows: list[dict], out: Path, name: str) -> None:
+    """robustness_sensor.png and robustness_actuation.png in ``out``, titled with ``name`` (the run)."""
     plt = pyplot()
     for kind, title in (
         ("sensor", "Classifier accuracy vs sensor noise"),
@@ -84,7 +85,7 @@ def plot(rows: list[dict], out: Path) -> None:
         ax.set_xlabel(f"{kind} noise multiplier (1 = training level)")
         ax.set_ylabel("accuracy (95% Wilson interval)")
         ax.set_ylim(0, 1.05)
-        ax.set_title(title)
+        ax.set_title(f"{title}: {name}")
         ax.grid(alpha=0.3)
         fig.tight_layout()
         fig.savefig(out / f"robustness_{kind}.png", dpi=100)
@@ -113,7 +114,7 @@ def main(argv=None) -> int:
             writer = csv.DictWriter(handle, fieldnames=COLUMNS)
             writer.writeheader()
             writer.writerows(rows)
-        plot(rows, out)
+        plot(rows, out, f"{args.run.resolve().name} ({run.scenario.name}, {run.manifest.name})")
     except (RunError, UsageError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -184,6 +184,7 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--eval-envs", "0"], "--eval-envs must be >= 1, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "0"], "--num-envs must be >= 1, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "sprint"], "unknown scenario 'sprint'"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "100000"], "3,000,000 spacecraft; at most 1,000,000"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--manifest", "{binary}"], "not a text file in UTF-8"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--resume", "--overwrite"], "not allowed with argument"),
     # eval.identify
@@ -221,6 +222,8 @@ CASES = [
     (robustness, ["--run", "{adir}"], "lacks ['config.json', 'classifier.pt', 'best_sequence.json']"),
     (robustness, ["--run", "{run}", "--out", "{afile}"], "argument --out: {afile} is a file, not a folder"),
     (plots, ["--run", "{run}", "--realisations", "0"], "argument --realisations: must be an integer >= 1"),
+    (plots, ["--run", "{run}", "--realisations", "1000000"], "3,000,000 spacecraft; at most"),
+    (baselines, ["--population", "100000", "--evals", "10"], "30,000,000 spacecraft"),
     (plots, ["--run", "{afile}"], "argument --run: {afile} is a file, not a folder"),
     (plots, ["--run", "{run}", "--prefix", "../x"], "a file name prefix, not a path"),
     # eval.baselines

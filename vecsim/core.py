@@ -50,6 +50,8 @@ from vecsim.rollout import gyro_period_steps, run_slot
 from vecsim.scenario import Classifier, Scenario
 from vecsim.scoring import f1_best_permutation
 
+MAX_SPACECRAFT = 1_000_000  # about 2 GB of state and response at the shipped manifests' sizes
+
 
 class StepResult(NamedTuple):
     """Per environment (E,): observation (slots taken), reward and its terms, episode flags."""
@@ -146,6 +148,12 @@ class DeployerCore:
         self.configurations = [manifest.configurations[s] for s in stages]
         sim, clf = manifest.simulation, scenario.classifier
         self.n_configs, self.n_real = len(stages), clf.realisations
+        spacecraft = num_envs * self.n_configs * self.n_real
+        if spacecraft > MAX_SPACECRAFT:
+            raise ValueError(
+                f"{num_envs} environments x {self.n_configs} configurations x {self.n_real} realisations are "
+                f"{spacecraft:,} spacecraft; at most {MAX_SPACECRAFT:,} fit in memory here"
+            )
         self.slot_steps = steps_in(sim.slot_duration, sim.dt)
         self.gyro_every = gyro_period_steps(manifest)
         gyro_per_slot = self.slot_steps // self.gyro_every

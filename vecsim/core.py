@@ -25,8 +25,8 @@ from its own generator, so environments never share random numbers and a seed re
 
 The two expensive parts are passed in, so that a peer or a timer composes with the core instead
 of overriding it: ``simulator`` (default ``BatchedSimulator``: the torch simulator of
-``vecsim.rollout``) advances every spacecraft by a slot, and ``clusterer`` (default
-``KMeansClusterer``: batched soft-DTW k-means of ``vecsim.clustering``) labels the responses.
+``vecsim.rollout``) advances every spacecraft by a slot, and ``clusterer`` (default: the one the
+scenario's ``classifier.mode`` names, ``vecsim.clusterers``) labels the responses.
 
 Shapes: E environments, C configurations, R realisations, A = N + M + 3 action components
 (``vecsim.action``).
@@ -41,13 +41,13 @@ import numpy as np
 import torch
 
 from vecsim.action import ActionLayout
-from vecsim.clustering import SoftDTWKMeans
+from vecsim.clusterers import IncrementalClusterer, KMeansClusterer
 from vecsim.dynamics import Plant, State, initial_state
 from vecsim.identification import boxcar_means, relative_series
 from vecsim.manifest import Manifest, ManifestError, steps_in
 from vecsim.noise import Realisation, draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_slot
-from vecsim.scenario import Classifier, Scenario
+from vecsim.scenario import Scenario
 from vecsim.scoring import f1_best_permutation
 
 MAX_SPACECRAFT = 1_000_000  # about 2 GB of state and response at the shipped manifests' sizes
@@ -80,28 +80,6 @@ class BatchedSimulator:
         (E, C, R, N) s and the wheel energy (E, C, R, M) J."""
         state, samples, usage = run_slot(plant, state, action[:, None, None, :], n_steps, sample_every)
         return state, samples.omega, usage.thruster_on_time, usage.wheel_energy
-
-
-class KMeansClusterer:
-    """The core's default clusterer: soft-DTW k-means (``vecsim.clustering``) with the scenario's
-    classifier settings, every environment's problem in one batched call."""
-
-    def __init__(self, settings: Classifier):
-        self.settings = settings
-
-    def reset(self, envs: list[int]) -> None:
-        """Environments ``envs`` start new episodes (nothing is carried between steps)."""
-
-    def labels(
-        self, series: torch.Tensor, envs: list[int], n_clusters: int, random_states: list
-    ) -> np.ndarray:
-        """Cluster labels (G, N) of the problems series (G, N, T, 3) of environments ``envs``, each
-        seeded by its own ``random_states`` entry (numpy RandomState)."""
-        s = self.settings
-        return SoftDTWKMeans(
-            n_clusters=n_clusters, gamma=s.gamma, max_iter=s.max_iter, n_init=s.n_init,
-            max_iter_barycenter=s.max_iter_barycenter, random_state=random_states,
-        ).fit_batch(series).labels_  # fmt: skip
 
 
 def _numpy_state(rs: np.random.RandomState) -> list:
@@ -178,7 +156,9 @@ class DeployerCore:
         self.thruster_norm = manifest.n_thrusters * sim.slot_duration
         self.wheel_norm = manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
         self.simulator = BatchedSimulator() if simulator is None else simulator
-        self.clusterer = KMeansClusterer(clf) if clusterer is None else clusterer
+        if clusterer is None:
+            clusterer = (IncrementalClusterer if clf.mode == "incremental" else KMeansClusterer)(clf)
+        self.clusterer = clusterer
         self.first_env = int(first_env)
         self.seed(seed)
 

@@ -45,11 +45,13 @@ class Episode:
 
 @dataclass(frozen=True)
 class Classifier:
-    """Soft-DTW k-means on the response so far: ``gamma``; rates averaged over each period of
-    ``sample_hz`` and multiplied by ``rate_scale``; ``realisations`` noisy spacecraft per
-    configuration; k-means ``max_iter``, ``n_init``, ``max_iter_barycenter``."""
+    """Soft-DTW k-means on the response so far: ``gamma``; ``mode`` "exact" (from scratch every
+    step) or "incremental" (warm-started from the last step, ``vecsim.clusterers``); rates
+    averaged over each period of ``sample_hz`` and multiplied by ``rate_scale``; ``realisations``
+    noisy spacecraft per configuration; k-means ``max_iter``, ``n_init``, ``max_iter_barycenter``."""
 
     gamma: float = 1.0
+    mode: str = "exact"
     sample_hz: float = 1.0
     rate_scale: float = 1000.0
     realisations: int = 10
@@ -71,6 +73,7 @@ class Scenario:
 
 SECTIONS = {"reward": Reward, "episode": Episode, "classifier": Classifier}
 LABELLINGS = ("gym", "paper")
+MODES = ("exact", "incremental")
 
 
 _KINDS = {"float": float, "int": int, "str": str, "tuple": tuple}
@@ -124,6 +127,8 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             f"{source}: episode.labelling must be one of {LABELLINGS}, got {parts['episode'].labelling!r}"
         )
     c = parts["classifier"]
+    if c.mode not in MODES:
+        raise ScenarioError(f"{source}: classifier.mode must be one of {MODES}, got {c.mode!r}")
     for key in ("gamma", "sample_hz", "rate_scale"):
         if not getattr(c, key) > 0:
             raise ScenarioError(f"{source}: classifier.{key} must be > 0, got {getattr(c, key)!r}")

@@ -40,7 +40,8 @@ from eval.bench.numpy_sim import NumpySpacecraft
 from eval.bench.reference_env import ReferenceDeployerEnv
 from vecsim.action import ActionLayout, thruster_about
 from vecsim.cli import device, number_list, positive_float, positive_int
-from vecsim.core import BatchedSimulator, KMeansClusterer
+from vecsim.clusterers import KMeansClusterer
+from vecsim.core import BatchedSimulator
 from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import ManifestError, load_manifest
 from vecsim.noise import draw_realisation

@@ -1,0 +1,104 @@
+"""The environment's clusterers: the incremental one against the exact one (tslearn's k-means)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from vecsim.clusterers import IncrementalClusterer
+from vecsim.core import DeployerCore
+from vecsim.manifest import load_manifest
+from vecsim.scenario import load_scenario
+from vecsim.softdtw import cdist_soft_dtw
+
+
+def scenario(mode, name="speed"):
+    base = load_scenario(name)
+    return dataclasses.replace(base, classifier=dataclasses.replace(base.classifier, mode=mode))
+
+
+def episode_f1(core, actions):
+    core.reset()
+    out = []
+    for a in actions:
+        core.advance(a)
+        out.append(core.classify())
+    return np.array(out)
+
+
+def random_actions(num_envs, slots, seed):
+    g = torch.Generator().manual_seed(seed)
+    return [torch.rand(num_envs, 13, generator=g, dtype=torch.float64) for _ in range(slots)]
+
+
+@pytest.fixture(scope="module")
+def deployer():
+    return load_manifest("deployer")
+
+
+def test_warm_starts_keep_every_cluster_and_labels_are_the_nearest_centers(deployer):
+    core = DeployerCore(deployer, scenario("incremental"), 6, seed=2)
+    assert isinstance(core.clusterer, IncrementalClusterer)
+    core.reset()
+    for a in random_actions(6, 6, seed=1):
+        core.advance(a)
+        core.classify()
+        for e, series in enumerate(core.series()):
+            labels, centers = core.clusterer.state[e]
+            assert centers.shape[1] == series.shape[1]  # the centers grew with the series
+            assert len(set(labels.tolist())) == core.n_configs  # no empty cluster is carried
+            nearest = cdist_soft_dtw(series, centers, core.scenario.classifier.gamma).argmin(-1)
+            assert torch.equal(nearest, labels)
+
+
+def test_a_reset_starts_from_scratch_as_the_exact_mode(deployer):
+    """After a reset the first clustering is the exact one, drawn from the environment's stream."""
+    from vecsim.clusterers import KMeansClusterer
+
+    def stream(state):
+        name, keys, pos, has_gauss, cached = state
+        rs = np.random.RandomState()
+        rs.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+        return rs
+
+    actions = random_actions(4, 3, seed=5)
+    core = DeployerCore(deployer, scenario("incremental"), 4, seed=3)
+    episode_f1(core, actions)
+    core.reset(torch.tensor([True, False, True, False]))
+    assert sorted(core.clusterer.state) == [1, 3]
+    core.advance(actions[0])
+    streams = [stream(state) for state in core.rng_state()["kmeans"]]
+    exact = KMeansClusterer(core.scenario.classifier).labels(
+        torch.stack([core.series(0), core.series(2)]), [0, 2], core.n_configs, [streams[0], streams[2]]
+    )
+    core.classify()
+    for row, e in enumerate((0, 2)):
+        np.testing.assert_array_equal(core.clusterer.state[e][0].numpy(), exact[row])
+
+
+def test_batched_equals_one_by_one_and_seeds_replay(deployer):
+    actions = random_actions(3, 4, seed=7)
+    batch = episode_f1(DeployerCore(deployer, scenario("incremental"), 3, seed=4), actions)
+    again = episode_f1(DeployerCore(deployer, scenario("incremental"), 3, seed=4), actions)
+    np.testing.assert_array_equal(batch, again)
+    for e in range(3):
+        alone = DeployerCore(deployer, scenario("incremental"), 1, seed=4, first_env=e)
+        np.testing.assert_array_equal(episode_f1(alone, [a[e : e + 1] for a in actions])[:, 0], batch[:, e])
+
+
+@pytest.mark.parametrize("name", ["speed", "fuel"])
+def test_incremental_agrees_with_exact_at_least_as_often_as_exact_with_itself(deployer, name):
+    """The exact reward is itself random through its k-means++ start: the incremental F1 must
+    agree with it per step at least as often as the exact F1 under another k-means seed does."""
+    actions = random_actions(8, 6, seed=11)
+    exact = episode_f1(DeployerCore(deployer, scenario("exact", name), 8, seed=0), actions)
+    inc = episode_f1(DeployerCore(deployer, scenario("incremental", name), 8, seed=0), actions)
+    other = DeployerCore(deployer, scenario("exact", name), 8, seed=0)
+    streams = other.rng_state()
+    streams["kmeans"] = DeployerCore(deployer, scenario("exact", name), 8, seed=99).rng_state()["kmeans"]
+    other.load_rng_state(streams)
+    floor = episode_f1(other, actions)
+    agree, noise = np.mean(np.isclose(inc, exact)), np.mean(np.isclose(floor, exact))
+    assert agree >= noise, (agree, noise)
+    assert np.abs(inc - exact).mean() <= np.abs(floor - exact).mean() + 0.02

@@ -62,9 +62,10 @@ FLAGS = [f for f in fields(PPOConfig) if f.metadata["flag"]]  # settable from th
 
 def ppo_table() -> str:
     """The Markdown table of PPOConfig's fields, as docs/TRAINING.md shows it."""
-    lines = ["| setting | value | meaning | source |", "| --- | --- | --- | --- |"]
+    lines = ["| setting | flag | value | meaning | source |", "| --- | --- | --- | --- | --- |"]
     for f in fields(PPOConfig):
-        lines.append(f"| `{f.name}` | {f.default} | {f.metadata['help']} | {f.metadata['source']} |")
+        flag = f"`--{f.name.replace('_', '-')}`" if f.metadata["flag"] else ""
+        lines.append(f"| `{f.name}` | {flag} | {f.default} | {f.metadata['help']} | {f.metadata['source']} |")
     return "\n".join(lines)
 
 

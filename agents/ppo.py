@@ -2,17 +2,17 @@
 
 Every setting is in ``agents.config.PPOConfig``, with its source. The pieces:
 
-* actor: separate MLP [64, 64] tanh -> action mean, a state-independent log-std (initial 0), an
-  ``IndependentNormal`` (not squashed: the environment clips, the buffer keeps the unclipped
-  sample, as SB3 does) in a ``ProbabilisticActor``;
-* critic: separate MLP [64, 64] tanh -> value, in a ``ValueOperator``;
+* actor: a tanh MLP of ``hidden`` layers -> action mean, a state-independent log-std (initial
+  ``log_std_init``), an ``IndependentNormal`` (not squashed: the environment clips, the buffer
+  keeps the unclipped sample, as SB3 does) in a ``ProbabilisticActor``;
+* critic: a separate tanh MLP of ``hidden`` layers -> value, in a ``ValueOperator``;
 * orthogonal initialisation as SB3's ``ortho_init``: gain sqrt(2) on hidden layers, 0.01 on the
   action head, 1 on the value head, zero biases;
 * advantage: ``GAE`` computed once per rollout, before the epochs;
 * loss: ``ClipPPOLoss`` with the clip range, entropy and value coefficients, an L2 value loss
   without clipping, advantages normalised per minibatch;
 * update: ``n_epochs`` passes over the rollout in minibatches of ``batch_size`` drawn without
-  replacement (a ``ReplayBuffer`` with ``SamplerWithoutReplacement``), Adam (eps 1e-5) and the
+  replacement (a ``ReplayBuffer`` with ``SamplerWithoutReplacement``), Adam (``adam_eps``) and the
   global gradient norm clipped to ``max_grad_norm``.
 
 ``n_steps`` counts per environment, as SB3 does (a rollout is ``n_steps x num_envs`` frames), so

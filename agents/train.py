@@ -8,6 +8,7 @@ lets any Table 1 value be overridden on the command line under Stable-Baselines3
 from __future__ import annotations
 
 import argparse
+import inspect
 import logging
 import shutil
 import sys
@@ -28,18 +29,35 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train PPO (TorchRL) to choose the actuation sequence that identifies the "
         "deployer's configuration best for its cost (paper Eq. 11, Table 1).",
     )
-    parser.add_argument("--num-envs", type=int, default=16, help="batched environments (default 16)")
-    parser.add_argument("--scenario", default="speed", help="speed, fuel, fuel-long, or a scenario TOML file")
-    parser.add_argument("--manifest", default="deployer", help="deployer, deployer6, or a manifest TOML file")
+    default = {k: p.default for k, p in inspect.signature(make_run_config).parameters.items()}
+    parser.add_argument(
+        "--num-envs", type=int, default=default["num_envs"], help="batched environments (default %(default)s)"
+    )
+    parser.add_argument(
+        "--scenario",
+        default=default["scenario"],
+        help="speed, fuel, fuel-long, or a scenario TOML file (default %(default)s)",
+    )
+    parser.add_argument(
+        "--manifest",
+        default=default["manifest"],
+        help="deployer, deployer6, or a manifest TOML file (default %(default)s)",
+    )
     parser.add_argument(
         "--total-frames", type=int, default=None,
         help="environment steps in all (default: the scenario's ppo.total_frames)",
     )  # fmt: skip
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the networks, the environments and the sampling"
+        "--seed",
+        type=int,
+        default=default["seed"],
+        help="seed of the networks, the environments and the sampling (default %(default)s)",
     )
     parser.add_argument(
-        "--device", type=device, default="cpu", help="torch device of the simulation and the networks"
+        "--device",
+        type=device,
+        default=default["device"],
+        help="torch device of the simulation and the networks (default %(default)s)",
     )
     parser.add_argument(
         "--out", type=output_dir, default=Path("runs/train"),
@@ -55,16 +73,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="delete what an earlier run left in OUT and start afresh"
     )
     parser.add_argument(
-        "--checkpoint-every", type=int, default=1, help="updates between checkpoints (default 1)"
+        "--checkpoint-every",
+        type=int,
+        default=default["checkpoint_every"],
+        help="updates between checkpoints (default %(default)s)",
     )
     parser.add_argument(
-        "--num-collectors", type=int, default=1,
+        "--num-collectors", type=int, default=default["num_collectors"],
         help="collector processes (TorchRL's multi-process Collector, synchronous); 1 collects in "
         "this process, N splits --num-envs over N workers. Beyond one machine, TorchRL's distributed "
         "collectors are the path (docs/TRAINING.md)",
     )  # fmt: skip
     parser.add_argument(
-        "--eval-envs", type=int, default=8, help="environments that score the final sequence (default 8)"
+        "--eval-envs",
+        type=int,
+        default=default["eval_envs"],
+        help="environments that score the final sequence (default %(default)s)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     table = parser.add_argument_group(

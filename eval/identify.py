@@ -34,6 +34,7 @@ import torch
 from vecsim.cli import UsageError, input_dir, input_file, output_file, positive_float, writable_dir
 from vecsim.files import read_text
 from vecsim.identification import BarycenterClassifier, ClassifierError, TelemetryError, telemetry_series
+from vecsim.scenario import load_scenario
 
 COLUMNS = ("t", "wx", "wy", "wz")
 
@@ -151,11 +152,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--duration", type=positive_float, required=True,
         help="s of actuation the telemetry covers, a whole number of classifier samples",
     )  # fmt: skip
-    p.add_argument("--gamma", type=positive_float, default=0.1, help="soft-DTW gamma (default 0.1)")
-    p.add_argument("--sample-hz", type=positive_float, default=1.0, help="classifier rate (default 1 Hz)")
+    trained = load_scenario("speed").classifier  # the defaults are the training's
     p.add_argument(
-        "--rate-scale", type=positive_float, default=1000.0, help="rad/s multiplier (default 1000: mrad/s)"
+        "--gamma", type=positive_float, default=trained.gamma, help="soft-DTW gamma (default %(default)s)"
     )
+    p.add_argument(
+        "--sample-hz",
+        type=positive_float,
+        default=trained.sample_hz,
+        help="classifier rate, Hz (default %(default)s)",
+    )
+    p.add_argument(
+        "--rate-scale", type=positive_float, default=trained.rate_scale,
+        help="rad/s multiplier (default %(default)s: mrad/s)",
+    )  # fmt: skip
     p.add_argument("--out", type=output_file(".pt"), required=True, help="classifier file to write (.pt)")
     return parser
 

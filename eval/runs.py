@@ -16,7 +16,7 @@ from agents.config import RunConfig
 from vecsim.files import read_json
 from vecsim.identification import BarycenterClassifier, ClassifierError
 from vecsim.manifest import Manifest, ManifestError, load_manifest
-from vecsim.scenario import Scenario, ScenarioError, load_scenario
+from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
 from vecsim.sequence import Sequence, SequenceError, load_sequence
 
 
@@ -48,8 +48,7 @@ def load_run(folder: Path, need=("config.json", "classifier.pt", "best_sequence.
         manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
         sequence = load_sequence(folder / "best_sequence.json", manifest)
         classifier = BarycenterClassifier.load(folder / "classifier.pt") if "classifier.pt" in need else None
-        stages = scenario.episode.stages or range(len(manifest.configurations))
-        expected = [manifest.configuration(s).name for s in stages]
+        expected = [manifest.configuration(s).name for s in candidate_stages(scenario, manifest)]
     except (ManifestError, ScenarioError, SequenceError, ClassifierError) as err:
         raise RunError(f"{folder}: {err}") from None
     if classifier is not None and classifier.configurations != expected:

@@ -50,5 +50,39 @@ def test_layers_import_downwards_only():
         assert "agents.train" not in _imports(path), path
 
 
+# vecsim's modules from the bottom up: each may import only those before it
+VECSIM_ORDER = [
+    "files", "cli", "action", "massprops", "manifest", "scenario", "noise", "actuators", "dynamics",
+    "rollout",
+    "sequence", "simulate", "softdtw", "barycenter", "clustering", "scoring", "identification", "clusterers",
+    "core", "calibration", "env", "gym_env",
+]  # fmt: skip
+
+
+def test_vecsim_modules_import_downwards_only():
+    """manifest -> plant -> rollout -> core -> environments, within vecsim too."""
+    modules = {p.stem for p in (ROOT / "vecsim").glob("*.py")} - {"__init__"}
+    assert modules == set(VECSIM_ORDER), modules ^ set(VECSIM_ORDER)
+    for k, name in enumerate(VECSIM_ORDER):
+        used = {m.split(".")[1] for m in _imports(ROOT / "vecsim" / f"{name}.py") if m.startswith("vecsim.")}
+        assert used <= set(VECSIM_ORDER[:k]), (name, used - set(VECSIM_ORDER[:k]))
+
+
+def test_python_version_and_no_hdf5_warning():
+    """requires-python names the version tomllib needs; no command prints tslearn's h5py warning."""
+    import subprocess
+    import sys
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert project["project"]["requires-python"] == ">=3.11"
+    assert project["tool"]["ruff"]["target-version"] == "py311"
+    for module in ("eval.bench.compare_softdtw", "eval.bench", "agents.train"):
+        done = subprocess.run(
+            [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
+        )
+        assert done.returncode == 0 and "h5py" not in done.stderr, (module, done.stderr)
+
+
 def test_training_doc_shows_the_ppo_config():
     assert ppo_table() in (ROOT / "docs" / "TRAINING.md").read_text()

@@ -12,7 +12,7 @@ from tslearn.metrics import soft_dtw_alignment
 from vecsim import softdtw
 from vecsim.softdtw import cdist_soft_dtw, cdist_soft_dtw_normalized, soft_dtw
 
-BACKENDS = ["torch"] + (["kernel"] if softdtw._kernel is not None else [])
+BACKENDS = ["torch"] + (["kernel"] if softdtw.KERNEL_BUILT else [])
 GAMMAS = [1e-3, 0.01, 0.1, 1.0, 10.0]
 SHAPES = [(7, 7, 1), (5, 9, 3), (12, 4, 2), (1, 6, 2), (1, 1, 1), (30, 25, 3)]
 
@@ -161,7 +161,7 @@ def test_non_finite_series_and_gamma_are_refused_on_both_backends(backend, bad):
     from vecsim.barycenter import softdtw_barycenter
     from vecsim.clustering import SoftDTWKMeans
 
-    if backend == "kernel" and softdtw._kernel is None:
+    if backend == "kernel" and not softdtw.KERNEL_BUILT:
         pytest.skip("the C kernel was not built on this machine")
     x = torch.zeros(2, 5, 3, dtype=torch.float64)
     y = x.clone()
@@ -203,7 +203,7 @@ def test_editing_an_input_before_backward_is_an_error(backend):
     """A single pair's x is laid out without a copy, so the recursion keeps x itself; changing x
     in place between forward and backward must raise, not silently change the gradient (it did
     while the layout was kept outside ``ctx.save_for_backward``)."""
-    if backend == "kernel" and softdtw._kernel is None:
+    if backend == "kernel" and not softdtw.KERNEL_BUILT:
         pytest.skip("the C kernel was not built on this machine")
     g = torch.Generator().manual_seed(8)
     leaf = torch.randn(1, 6, 2, dtype=torch.float64, generator=g, requires_grad=True)

@@ -7,7 +7,7 @@ candidate, is one vector of ``A = N + M + 3`` numbers in this order:
     wheels         M voltages in [-1, 1], times the supply voltage
     magnetorquers  3 dipoles in [-1, 1], times the maximum dipole (body x, y, z rods)
 
-``ActionLayout`` holds the slices, bounds and names; ``thruster_about`` finds a thruster by the
+``ActionLayout`` holds the groups' names, slices and bounds; ``thruster_about`` finds a thruster by the
 torque it makes, so that no caller hard-codes which index is "pitch".
 """
 
@@ -23,7 +23,7 @@ AXES = ("x", "y", "z")
 
 @dataclass(frozen=True)
 class ActionLayout:
-    """Slices, bounds and names of the normalised action of a manifest's actuators."""
+    """Names, slices and bounds of the groups of a manifest's normalised action."""
 
     n_thrusters: int
     n_wheels: int
@@ -68,14 +68,6 @@ class ActionLayout:
     def split(self, action):
         """(thruster duties (*S, N), wheel commands (*S, M), rod commands (*S, 3)) of (*S, A), as views."""
         return action[..., self.thrusters], action[..., self.wheels], action[..., self.magnetorquers]
-
-    def names(self) -> list[str]:
-        """One label per component: ``thruster 0`` .. ``wheel 0`` .. ``magnetorquer x``."""
-        return (
-            [f"thruster {k}" for k in range(self.n_thrusters)]
-            + [f"wheel {k}" for k in range(self.n_wheels)]
-            + [f"magnetorquer {AXES[k]}" for k in range(self.n_magnetorquers)]
-        )
 
 
 def thruster_about(manifest, direction: str) -> int:

@@ -16,7 +16,7 @@ import torch
 from vecsim.core import DeployerCore
 from vecsim.identification import BarycenterClassifier
 from vecsim.manifest import Manifest
-from vecsim.scenario import Scenario
+from vecsim.scenario import Scenario, candidate_stages
 from vecsim.sequence import Sequence, sequence_to_json
 
 HELD_OUT_SEED_OFFSET = 1  # the held-out responses use seed + 1 (eval.robustness reuses them at 1x)
@@ -48,13 +48,13 @@ def calibrate_classifier(
     held_out, _ = sequence_responses(manifest, scenario, sequence, realisations, seed + HELD_OUT_SEED_OFFSET)
     labels = [name for name in names for _ in range(realisations)]
     clf = scenario.classifier
-    stages = scenario.episode.stages or tuple(range(len(manifest.configurations)))
     return BarycenterClassifier.fit(
         train.reshape(-1, *train.shape[2:]), labels,
         gamma=clf.gamma, sample_hz=clf.sample_hz, rate_scale=clf.rate_scale,
         duration=float(sum(sequence.durations)),
         X_held_out=held_out.reshape(-1, *held_out.shape[2:]), y_held_out=labels,
         sequence=sequence_to_json(sequence, manifest),
-        calibration={"manifest": manifest.source, "scenario": scenario.source, "stages": list(stages),
-                     "realisations": realisations, "seed": seed},
+        calibration={"manifest": manifest.source, "scenario": scenario.source,
+                     "stages": list(candidate_stages(scenario, manifest)), "realisations": realisations,
+                     "seed": seed},
     )  # fmt: skip

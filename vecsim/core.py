@@ -47,7 +47,7 @@ from vecsim.identification import boxcar_means, relative_series
 from vecsim.manifest import Manifest, ManifestError, steps_in
 from vecsim.noise import Realisation, draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_slot
-from vecsim.scenario import Scenario
+from vecsim.scenario import Scenario, candidate_stages
 from vecsim.scoring import f1_best_permutation
 
 MAX_SPACECRAFT = 1_000_000  # about 2 GB of state and response at the shipped manifests' sizes
@@ -113,7 +113,7 @@ class DeployerCore:
             raise ValueError(f"first_env must be >= 0, got {first_env}")
         self.manifest, self.scenario, self.num_envs = manifest, scenario, num_envs
         self.device = torch.device(device)
-        stages = scenario.episode.stages or tuple(range(len(manifest.configurations)))
+        stages = candidate_stages(scenario, manifest)
         for stage in stages:
             if not 0 <= stage < len(manifest.configurations):
                 raise ManifestError(

@@ -144,6 +144,12 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     )
 
 
+def candidate_stages(scenario: Scenario, manifest) -> tuple:
+    """The stages (indices into the manifest's configurations) an episode identifies among: the
+    scenario's ``episode.stages``, or every configuration of the manifest."""
+    return tuple(scenario.episode.stages) or tuple(range(len(manifest.configurations)))
+
+
 def scenario_names() -> list[str]:
     shipped = resources.files("vecsim.configs").joinpath("scenarios")
     return sorted(p.name.removesuffix(".toml") for p in shipped.iterdir() if p.name.endswith(".toml"))

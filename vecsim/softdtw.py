@@ -40,6 +40,7 @@ except ImportError:  # not compiled on this machine: the torch path serves
     _kernel = None
 
 BACKENDS = ("auto", "torch", "kernel")
+KERNEL_BUILT = _kernel is not None  # the C kernel was compiled at install
 
 # Rows of x handled per diagonal are contiguous slices; "big" stands for +inf at the borders.
 # It is finite so that 0 * big never makes a NaN, and small enough that sums along a path of

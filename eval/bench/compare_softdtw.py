@@ -184,7 +184,7 @@ def kernel_rates(n_pairs: int = 1000, length: int = 100, d: int = 3, gamma: floa
         t = min(_timed(lambda f=fn: [f(x[i], y[i]) for i in range(sample)])[1] for _ in range(3))
         rows[name] = sample * length**2 / t
     xt, yt = torch.as_tensor(x), torch.as_tensor(y)
-    for backend in ["torch"] + (["kernel"] if softdtw._kernel is not None else []):
+    for backend in ["torch"] + (["kernel"] if softdtw.KERNEL_BUILT else []):
         soft_dtw(xt[:10], yt[:10], gamma, backend=backend)
         t = min(_timed(lambda b=backend: soft_dtw(xt, yt, gamma, backend=b))[1] for _ in range(3))
         rows[f"ours_{backend}_fwd"] = cells / t

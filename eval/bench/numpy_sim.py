@@ -15,6 +15,7 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from vecsim.action import ActionLayout
 from vecsim.manifest import Manifest
 
 
@@ -123,10 +124,11 @@ class NumpySpacecraft:
 
     def step(self, action, t_slot):
         """Advance one step under a normalised action (N + M + 3,); returns (opening, wheel power)."""
-        n, m, dt = self.n_thr, self.n_whl, self.dt
-        duty = np.clip(action[:n], 0.0, 1.0)
-        voltage = np.clip(np.clip(action[n : n + m], -1.0, 1.0) * self.Vs * self.v_scale, -self.Vs, self.Vs)
-        dipole = np.clip(action[n + m :], -1.0, 1.0) * self.m_max * self.d_scale
+        dt = self.dt
+        thr, whl, rods = ActionLayout(self.n_thr, self.n_whl).split(action)
+        duty = np.clip(thr, 0.0, 1.0)
+        voltage = np.clip(np.clip(whl, -1.0, 1.0) * self.Vs * self.v_scale, -self.Vs, self.Vs)
+        dipole = np.clip(rods, -1.0, 1.0) * self.m_max * self.d_scale
         on = duty * self.period
         on = np.where(on < self.min_on, 0.0, on)
         opening = self._valve(on, t_slot) * self.thr_scale

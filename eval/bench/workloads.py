@@ -17,6 +17,7 @@ from vecsim.identification import boxcar_means, relative_series
 from vecsim.manifest import Manifest, load_manifest
 from vecsim.noise import draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_sequence
+from vecsim.scenario import Classifier
 
 # one full-duty thruster slot about each of these, in turn: +pitch, +yaw, -pitch, +roll, -yaw, -roll
 WORKLOAD_TORQUES = ("+y", "+z", "-y", "+x", "-z", "-x")
@@ -56,6 +57,6 @@ def simulated_responses(
     )  # fmt: skip
     rates = measure_rates(samples.omega, realisation.gyro_bias, manifest.gyro.noise_sigma, generator)
     every = round(manifest.gyro.rate_hz / sample_hz)
-    series = relative_series(boxcar_means(rates[..., 1:, :], every), 1e3)  # sample 0 is t = 0
+    series = relative_series(boxcar_means(rates[..., 1:, :], every), Classifier.rate_scale)  # sample 0: t = 0
     labels = torch.arange(len(configs))[None, :, None].expand(shape)
     return series.reshape(n_problems, -1, *series.shape[-2:]).numpy(), labels.reshape(n_problems, -1).numpy()

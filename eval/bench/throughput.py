@@ -2,6 +2,7 @@
 
     python -m eval.bench sim [--json] [--threads 2] [--batches 1,16,256,4096] [--device cpu]
     python -m eval.bench env [--json] [--threads 2] [--num-envs 1,16,64,256] [--steps 10]
+                             [--manifest deployer] [--modes exact,incremental]
     python -m eval.bench train [--json] [--budget-s 600] [--n-steps 20]
 
 ``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes,
@@ -10,7 +11,8 @@ reference deployer with every actuator active (thrusters, wheels and magnetorque
 at the manifest's step (0.1 s), gyro sampled every step.
 
 ``env``: environment steps per second of ``DeployerEnv`` (TorchRL, batched) at several numbers of
-environments and of the paper-style reference environment (``eval.bench.reference_env``: numpy one
+environments, with the exact and the incremental clusterer (``--modes``), on ``--manifest``, and of
+the paper-style reference environment (``eval.bench.reference_env``: numpy one
 spacecraft at a time, tslearn k-means every step), on the default scenario, uniform random
 actions from a fixed seed, ``--steps`` steps each (10 = one full episode, so every series length
 of an episode is clustered), finished environments reset as a collector would. The time is split
@@ -27,6 +29,7 @@ paper-style reference environment, same seed, same Table 1 values, the same fram
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import platform
@@ -40,13 +43,13 @@ from eval.bench.numpy_sim import NumpySpacecraft
 from eval.bench.reference_env import ReferenceDeployerEnv
 from vecsim.action import ActionLayout, thruster_about
 from vecsim.cli import device, number_list, positive_float, positive_int
-from vecsim.clusterers import KMeansClusterer
+from vecsim.clusterers import IncrementalClusterer, KMeansClusterer
 from vecsim.core import BatchedSimulator
 from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import ManifestError, load_manifest
 from vecsim.noise import draw_realisation
 from vecsim.rollout import run_slot
-from vecsim.scenario import ScenarioError, load_scenario
+from vecsim.scenario import MODES, ScenarioError, load_scenario
 
 
 def bench_action(manifest) -> np.ndarray:
@@ -183,16 +186,21 @@ def _random_actions(low: torch.Tensor, high: torch.Tensor, shape: tuple, seed: i
     return low + (high - low) * torch.rand(*shape, low.numel(), generator=g, dtype=torch.float64)
 
 
-def bench_deployer_env(num_envs: int, steps: int, scenario: str, seed: int) -> dict:
-    """Environment steps per second of ``DeployerEnv`` with ``num_envs`` environments."""
+def bench_deployer_env(num_envs: int, steps: int, scenario: str, manifest: str, mode: str, seed: int) -> dict:
+    """Environment steps per second of ``DeployerEnv`` with ``num_envs`` environments and the
+    clusterer of ``mode`` ("exact" or "incremental")."""
 
     from vecsim.env import DeployerEnv
 
-    settings = load_scenario(scenario).classifier
-    simulator, clusterer = Timed(BatchedSimulator(), "run_slot"), Timed(KMeansClusterer(settings), "labels")
+    scenario = load_scenario(scenario)
+    settings = dataclasses.replace(scenario.classifier, mode=mode)
+    scenario = dataclasses.replace(scenario, classifier=settings)
+    clusterer = (IncrementalClusterer if mode == "incremental" else KMeansClusterer)(settings)
+    simulator, clusterer = Timed(BatchedSimulator(), "run_slot"), Timed(clusterer, "labels")
     env = DeployerEnv(
-        num_envs=num_envs, scenario=scenario, seed=seed, simulator=simulator, clusterer=clusterer
-    )
+        num_envs=num_envs, manifest=manifest, scenario=scenario, seed=seed, simulator=simulator,
+        clusterer=clusterer,
+    )  # fmt: skip
     actions = _random_actions(env.core.low, env.core.high, (steps, num_envs), seed).float()
     td = env.reset()
     start = time.perf_counter()
@@ -200,12 +208,15 @@ def bench_deployer_env(num_envs: int, steps: int, scenario: str, seed: int) -> d
         td["action"] = actions[k]
         out, td = env.step_and_maybe_reset(td)
     wall = time.perf_counter() - start
-    return _row(f"DeployerEnv x{num_envs}", num_envs * steps, wall, simulator, clusterer)
+    return {
+        "mode": mode,
+        **_row(f"DeployerEnv x{num_envs} {mode}", num_envs * steps, wall, simulator, clusterer),
+    }
 
 
-def bench_reference_env(steps: int, scenario: str, seed: int) -> dict:
+def bench_reference_env(steps: int, scenario: str, manifest: str, seed: int) -> dict:
     """Steps per second of the numpy + tslearn reference environment (one environment)."""
-    env = ReferenceDeployerEnv(scenario=scenario, seed=seed)
+    env = ReferenceDeployerEnv(manifest=manifest, scenario=scenario, seed=seed)
     env.reset(seed=seed)
     actions = _random_actions(env.core.low, env.core.high, (steps,), seed).numpy()
     env.step(actions[0])  # compiles tslearn's numba kernels outside the timing
@@ -219,7 +230,7 @@ def bench_reference_env(steps: int, scenario: str, seed: int) -> dict:
         if terminated or truncated:
             env.reset()
     wall = time.perf_counter() - start
-    return _row("reference (numpy + tslearn)", steps, wall, simulator, clusterer)
+    return {"mode": "exact", **_row("reference (numpy + tslearn)", steps, wall, simulator, clusterer)}
 
 
 def _row(name: str, env_steps: int, wall: float, simulator: Timed, clusterer: Timed) -> dict:
@@ -236,15 +247,17 @@ def _row(name: str, env_steps: int, wall: float, simulator: Timed, clusterer: Ti
 
 
 def env(args) -> dict:
-    reference = bench_reference_env(args.steps, args.scenario, args.seed)
+    reference = bench_reference_env(args.steps, args.scenario, args.manifest, args.seed)
     rows = [reference]
     for n in args.num_envs:
-        row = bench_deployer_env(n, args.steps, args.scenario, args.seed)
-        row["x_reference"] = row["steps_per_s"] / reference["steps_per_s"]
-        rows.append(row)
+        for mode in args.modes:
+            row = bench_deployer_env(n, args.steps, args.scenario, args.manifest, mode, args.seed)
+            row["x_reference"] = row["steps_per_s"] / reference["steps_per_s"]
+            rows.append(row)
     return {
         "benchmark": "env",
         "scenario": args.scenario,
+        "manifest": load_manifest(args.manifest).name,
         "steps": args.steps,
         "torch_threads": torch.get_num_threads(),
         "rows": rows,
@@ -255,14 +268,14 @@ def env(args) -> dict:
 
 def print_env(result: dict) -> None:
     print(
-        f"env benchmark: scenario {result['scenario']}, {result['steps']} steps per run (one episode), "
-        f"random actions, torch threads {result['torch_threads']}"
+        f"env benchmark: {result['manifest']}, scenario {result['scenario']}, {result['steps']} steps "
+        f"per run (one episode), random actions, torch threads {result['torch_threads']}"
     )
-    print(f"{'environment':<28} {'steps/s':>9} {'x ref':>7} {'sim':>6} {'cluster':>8} {'other':>6}")
+    print(f"{'environment':<32} {'steps/s':>9} {'x ref':>7} {'sim':>6} {'cluster':>8} {'other':>6}")
     for row in result["rows"]:
         ratio = f"{row['x_reference']:.1f}" if "x_reference" in row else "1.0"
         print(
-            f"{row['env']:<28} {row['steps_per_s']:>9.2f} {ratio:>7} {row['simulation_frac']:>6.0%} "
+            f"{row['env']:<32} {row['steps_per_s']:>9.2f} {ratio:>7} {row['simulation_frac']:>6.0%} "
             f"{row['clustering_frac']:>8.0%} {row['other_frac']:>6.0%}"
         )
 
@@ -368,6 +381,13 @@ def print_train(result: dict) -> None:
         )
 
 
+def _modes(text: str) -> list[str]:
+    modes = [m for m in text.split(",") if m]
+    if not modes or set(modes) - set(MODES):
+        raise argparse.ArgumentTypeError(f"must be among {','.join(MODES)}, got {text!r}")
+    return modes
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="benchmark", required=True)
@@ -401,6 +421,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--steps", type=positive_int, default=10, help="steps per run (default 10, one episode)")
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
+    p.add_argument("--manifest", default="deployer", help="manifest file or shipped name (default deployer)")
+    p.add_argument(
+        "--modes",
+        type=_modes,
+        default=list(MODES),
+        help="clusterer modes, comma-separated (default exact,incremental)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the actions and the environments")
     p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

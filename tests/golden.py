@@ -137,7 +137,9 @@ def produce(workdir: Path) -> dict:
     result["gym_deployer_speed"] = _gym_rollout("deployer", "speed", 6, seed=3)
     result["batched_deployer6_fuel"] = _batched_rollout("deployer6", 3, seed=1)
 
-    comparison = json.loads(_run(compare, ["--cases", "random", "--no-kernels", "--json", "--repeats", "1"]))
+    comparison = json.loads(
+        _run(compare, ["--cases", "random", "--no-kernels", "--no-episode", "--json", "--repeats", "1"])
+    )
     case = comparison["cases"][0]
     errors = (
         "dist_rel_err",

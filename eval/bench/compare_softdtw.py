@@ -14,7 +14,9 @@ the speed-up (best of ``--repeats`` runs each, taken in turns). Cases:
   tslearn solves the 16 one by one, we solve them in one ``fit_batch``;
 * ``trace``: the UCR Trace data set shipped with tslearn, 100 x 275 x 1, k = 4.
 
-Then the kernels: soft-DTW cells per second, forward and forward plus backward, at 1000 pairs of
+Then a whole episode of the environment's clustering (``compare_episode``): 10 steps of growing
+series, tslearn from scratch at every step against our incremental clusterer. Then the kernels:
+soft-DTW cells per second, forward and forward plus backward, at 1000 pairs of
 100 x 3, for tslearn's numba kernels (one pair at a time, as tslearn's cdist and barycenter call
 them) and ours. ``--threads`` sets ``torch.set_num_threads``; tslearn runs single-threaded
 (its default ``n_jobs=None``).
@@ -31,7 +33,7 @@ import numpy as np
 import torch
 from sklearn.metrics import adjusted_rand_score
 from tslearn.barycenters import softdtw_barycenter as ts_barycenter
-from tslearn.clustering import TimeSeriesKMeans
+from tslearn.clustering import EmptyClusterError, TimeSeriesKMeans
 from tslearn.metrics import cdist_soft_dtw as ts_cdist
 from tslearn.metrics import soft_dtw as ts_soft_dtw
 from tslearn.metrics import soft_dtw_alignment
@@ -40,7 +42,10 @@ from eval.bench.workloads import simulated_responses
 from vecsim import softdtw
 from vecsim.barycenter import barycenter_objective, softdtw_barycenter
 from vecsim.cli import positive_float, positive_int
+from vecsim.clusterers import IncrementalClusterer
 from vecsim.clustering import SoftDTWKMeans
+from vecsim.scenario import Classifier
+from vecsim.scoring import f1_best_permutation
 from vecsim.softdtw import cdist_soft_dtw, soft_dtw
 
 CASES = ("random", "env", "trace")
@@ -143,6 +148,54 @@ def compare_case(case: str, gamma: float, max_iter: int, seed: int, repeats: int
     }
 
 
+def compare_episode(
+    gamma: float, max_iter: int, seed: int, repeats: int = 2, steps: int = 10, n_problems: int = 16
+) -> dict:
+    """A whole episode's clustering on the environment's workload: the series grow by one slot (5
+    samples) per step; tslearn's k-means solves every step of every problem from scratch (the
+    paper-style reward), our incremental clusterer carries each problem's clustering from step to
+    step (``vecsim.clusterers``), all problems batched. Times (best of ``repeats``, in turns) and
+    the F1 of both against the true configurations, step by step."""
+    X, truth = simulated_responses(
+        "deployer", n_problems=n_problems, realisations=10, n_slots=steps, seed=seed
+    )
+    per_slot, k = X.shape[2] // steps, 3
+    settings = Classifier(gamma=gamma, max_iter=max_iter)
+
+    def theirs():
+        f1 = np.zeros((steps, len(X)))
+        for s in range(steps):
+            for p in range(len(X)):
+                km = TimeSeriesKMeans(k, metric="softdtw", max_iter=max_iter, metric_params={"gamma": gamma},
+                                      random_state=np.random.RandomState([seed, p, s]))  # fmt: skip
+                try:
+                    km.fit(X[p, :, : (s + 1) * per_slot])
+                except EmptyClusterError:  # tslearn sets the labels, then raises
+                    pass
+                f1[s, p] = f1_best_permutation(km.labels_, truth[p], n_classes=k)[0]
+        return f1
+
+    def ours():
+        clusterer = IncrementalClusterer(settings)
+        streams = [np.random.RandomState([seed, p]) for p in range(len(X))]
+        f1 = np.zeros((steps, len(X)))
+        for s in range(steps):
+            labels = clusterer.labels(
+                torch.as_tensor(X[:, :, : (s + 1) * per_slot]), list(range(len(X))), k, streams
+            )
+            f1[s] = f1_best_permutation(labels, truth, n_classes=k)[0]
+        return f1
+
+    (ts_f1, our_f1), (ts_time, our_time) = _interleaved(theirs, ours, repeats)
+    return {
+        "shape": list(X.shape), "steps": steps, "gamma": gamma, "max_iter": max_iter,
+        "tslearn_s": ts_time, "ours_s": our_time, "speedup": ts_time / our_time,
+        "tslearn_mean_f1": float(ts_f1.mean()), "ours_mean_f1": float(our_f1.mean()),
+        "f1_agreement": float(np.isclose(ts_f1, our_f1).mean()),
+        "mean_abs_f1_diff": float(np.abs(ts_f1 - our_f1).mean()),
+    }  # fmt: skip
+
+
 def _tslearn_kernels(length: int):
     """tslearn's numba kernels with no Python wrapper: the value, and value plus alignment."""
     from tslearn.metrics._masks import _njit_compute_mask
@@ -211,6 +264,15 @@ def print_table(result: dict) -> None:
             f"{r['max_inertia_rel_diff']:>8.1e} {r['tslearn_s']:>10.2f} {r['ours_s']:>8.3f} "
             f"{r['speedup']:>8.1f}x"
         )
+    e = result.get("episode")
+    if e is not None:
+        print(
+            f"\nepisode: {e['steps']} steps of growing series, {'x'.join(str(v) for v in e['shape'])} at "
+            f"the end, gamma {e['gamma']}, max_iter {e['max_iter']}: tslearn from scratch every step "
+            f"{e['tslearn_s']:.2f} s, ours incremental {e['ours_s']:.3f} s, {e['speedup']:.1f}x;"
+            f" mean F1 {e['tslearn_mean_f1']:.3f} and {e['ours_mean_f1']:.3f},"
+            f" equal on {e['f1_agreement']:.0%} of steps"
+        )
     k = result["kernels"]
     if k is None:
         return
@@ -252,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     parser.add_argument("--no-kernels", action="store_true", help="skip the cells-per-second measurement")
+    parser.add_argument("--no-episode", action="store_true", help="skip the whole-episode clustering row")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
 
@@ -267,6 +330,9 @@ def main(argv=None) -> int:
     result = {
         "torch_threads": torch.get_num_threads(),
         "cases": [compare_case(c, args.gamma, args.max_iter, args.seed, args.repeats) for c in cases],
+        "episode": None
+        if args.no_episode
+        else compare_episode(args.gamma, args.max_iter, args.seed, args.repeats),
         "kernels": None if args.no_kernels else kernel_rates(gamma=args.gamma),
     }
     if args.json:

@@ -74,6 +74,9 @@ def load_checkpoint(path: Path, config: RunConfig) -> dict:
         raise CheckpointError(
             f"{path}: saved with other settings ({', '.join(changed)}); resume with the same flags"
         )
+    counts = [state.get(key) for key in ("update", "frames")]
+    if not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts):
+        raise CheckpointError(f"{path}: damaged checkpoint (update and frames {counts} are not counts)")
     if config.total_frames < state["frames"]:
         raise CheckpointError(
             f"{path}: --total-frames {config.total_frames} is below the {state['frames']} frames "

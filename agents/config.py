@@ -10,11 +10,12 @@ from it. ``RunConfig`` is a whole run: where, how many environments, how long, w
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
 from dataclasses import dataclass, field, fields
 
-from vecsim.files import check_table
+from vecsim.core import DeployerCore
+from vecsim.files import as_number, check_table
+from vecsim.limits import MAX_MAGNITUDE
 from vecsim.manifest import load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
 
@@ -25,10 +26,18 @@ def _setting(default, help: str, source: str, check=None, flag: bool = True):
     return field(default=default, metadata={"help": help, "source": source, "check": check, "flag": flag})
 
 
+def _within(low: str, high: float, ok_low):
+    return (f"{low} and <= {high:g}", lambda v: ok_low(v) and v <= high)
+
+
 POSITIVE = ("> 0", lambda v: v > 0)
-AT_LEAST_ONE = (">= 1", lambda v: v >= 1)
-NON_NEGATIVE = (">= 0", lambda v: v >= 0)
 UNIT = ("in (0, 1]", lambda v: 0 < v <= 1)
+AT_LEAST_ONE = (">= 1", lambda v: v >= 1)
+COEFFICIENT = _within(">= 0", 100.0, lambda v: v >= 0)  # loss weights beyond 100 only overflow
+RATE = _within("> 0", 1.0, lambda v: v > 0)
+CLIP = _within("> 0", 10.0, lambda v: v > 0)
+STEPS = _within(">= 1", 1e6, lambda v: v >= 1)
+EPOCHS = _within(">= 1", 1000, lambda v: v >= 1)
 
 
 @dataclass(frozen=True)
@@ -36,17 +45,17 @@ class PPOConfig:
     """PPO hyperparameters: paper Table 1, the rest Stable-Baselines3 2.x PPO defaults."""
 
     n_steps: int = _setting(
-        2048, "steps per environment per rollout, as SB3 counts them", "paper Table 1", AT_LEAST_ONE
+        2048, "steps per environment per rollout, as SB3 counts them", "paper Table 1", STEPS
     )
     batch_size: int = _setting(64, "minibatch size", "paper Table 1", AT_LEAST_ONE)
-    learning_rate: float = _setting(3e-4, "Adam learning rate", "paper Table 1", POSITIVE)
+    learning_rate: float = _setting(3e-4, "Adam learning rate", "paper Table 1", RATE)
     gamma: float = _setting(0.99, "discount factor", "paper Table 1", UNIT)
     gae_lambda: float = _setting(0.95, "GAE lambda", "paper Table 1", ("in [0, 1]", lambda v: 0 <= v <= 1))
-    clip_range: float = _setting(0.2, "PPO clip range", "paper Table 1", POSITIVE)
-    ent_coef: float = _setting(0.15, "entropy coefficient", "paper Table 1", NON_NEGATIVE)
-    vf_coef: float = _setting(0.5, "value-loss coefficient", "paper Table 1", NON_NEGATIVE)
+    clip_range: float = _setting(0.2, "PPO clip range", "paper Table 1", CLIP)
+    ent_coef: float = _setting(0.15, "entropy coefficient", "paper Table 1", COEFFICIENT)
+    vf_coef: float = _setting(0.5, "value-loss coefficient", "paper Table 1", COEFFICIENT)
     max_grad_norm: float = _setting(0.5, "gradient-norm clip", "paper Table 1", POSITIVE)
-    n_epochs: int = _setting(10, "passes over each rollout", "Stable-Baselines3 default", AT_LEAST_ONE)
+    n_epochs: int = _setting(10, "passes over each rollout", "Stable-Baselines3 default", EPOCHS)
     hidden: tuple = _setting((64, 64), "hidden layers of the separate policy and value MLPs (tanh)",
                              "Stable-Baselines3 MlpPolicy", flag=False)  # fmt: skip
     log_std_init: float = _setting(
@@ -71,12 +80,15 @@ def ppo_table() -> str:
 
 def _typed(name: str, value, where: str):
     kind = TYPES[name]
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        number = as_number(value)
+        if number is None:
+            raise ValueError(
+                f"{where} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}"
+            )
+        return number
     if isinstance(value, bool) or not isinstance(value, kind):
         raise ValueError(f"{where} must be {kind.__name__}, got {value!r}")
-    if kind is float and not math.isfinite(value):
-        raise ValueError(f"{where} must be finite, got {value!r}")
     return value
 
 
@@ -169,10 +181,12 @@ def make_run_config(
         raise ValueError(f"--num-envs {num_envs} must split evenly over --num-collectors {num_collectors}")
     rollout = config.n_steps * num_envs
     if config.batch_size > rollout:
+        origin = "--batch-size" if ppo.get("batch_size") is not None else f"{scenario.source}: ppo.batch_size"
         raise ValueError(
-            f"--batch-size {config.batch_size} is larger than a rollout ({config.n_steps} steps x "
+            f"{origin} {config.batch_size} is larger than a rollout ({config.n_steps} steps x "
             f"{num_envs} environments = {rollout} frames)"
         )
+    DeployerCore(manifest, scenario, num_envs // num_collectors)  # the manifest and scenario fit together
     return RunConfig(
         scenario=scenario.source, manifest=manifest.source, num_envs=num_envs, total_frames=total_frames,
         seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,

@@ -53,10 +53,18 @@ def read_metrics(path: Path) -> list[dict]:
     """The rows of a metrics.csv ([] when there is none)."""
     if not path.exists():
         return []
-    with open(path, newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    # counts stay integers, so a resumed run rewrites its earlier rows as they were written
-    return [{k: int(float(v)) if k in COUNTS else float(v) for k, v in row.items()} for row in rows]
+    with open(path, newline="", errors="replace") as handle:
+        reader = csv.DictReader(handle)
+        if reader.fieldnames != METRICS:
+            raise ValueError(f"{path}: not a metrics file of this trainer (columns {reader.fieldnames})")
+        rows = list(reader)
+    try:  # counts stay integers, so a resumed run rewrites its earlier rows as they were written
+        return [
+            {k: int(float(v)) if k in COUNTS else float(v) for k, v in row.items() if k in METRICS}
+            for row in rows
+        ]
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{path}: not a metrics file of this trainer ({err})") from None
 
 
 def write_metrics(path: Path, rows: list[dict]) -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 from agents.checkpoint import CheckpointError
 from agents.config import FLAGS, TYPES, RunConfig, make_run_config
 from agents.trainer import RUN_FILES, TrainingInterrupted, train
-from vecsim.cli import UsageError, device, output_dir, writable_dir
+from vecsim.cli import UsageError, device, output_dir, seed_int, writable_dir
 from vecsim.manifest import ManifestError
 from vecsim.scenario import ScenarioError
 
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument(
         "--seed",
-        type=int,
+        type=seed_int,
         default=default["seed"],
         help="seed of the networks, the environments and the sampling (default %(default)s)",
     )
@@ -116,6 +116,8 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
 def prepare_out(out: Path, resume: bool, overwrite: bool) -> None:
     """Refuse to train into a folder that holds files, unless resuming it or told to overwrite it;
     with ``overwrite``, remove what a training run writes there (nothing else)."""
+    if resume and not (out / "checkpoint.pt").is_file():
+        raise UsageError(f"--resume: {out} holds no checkpoint.pt to continue from")
     held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
     if held and not (resume or overwrite):
         raise UsageError(

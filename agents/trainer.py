@@ -28,7 +28,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from agents.checkpoint import load_checkpoint, restore_rng, save_checkpoint
+from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
 from agents.collectors import make_collector
 from agents.config import RunConfig
 from agents.evaluate import deterministic_sequence, policy_net
@@ -99,9 +99,14 @@ def train(
     state = None
     if resume:  # refused (CheckpointError) before anything in out is written
         state = load_checkpoint(out / "checkpoint.pt", config)
-        actor.load_state_dict(state["actor"])
-        critic.load_state_dict(state["critic"])
-        optimizer.load_state_dict(state["optimizer"])
+        try:
+            actor.load_state_dict(state["actor"])
+            critic.load_state_dict(state["critic"])
+            optimizer.load_state_dict(state["optimizer"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise CheckpointError(
+                f"{out / 'checkpoint.pt'}: damaged networks or optimiser ({str(err)[:200]})"
+            ) from None
         update, frames = state["update"], state["frames"]
         rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
@@ -114,7 +119,13 @@ def train(
         collector = make_collector(config, env, actor, remaining * frames_per_batch, update)
         # restore the random streams after the collector's own first reset
         if state is not None:
-            restore_rng(state, env.core if local else None)
+            try:
+                restore_rng(state, env.core if local else None)
+            except (KeyError, TypeError, ValueError, RuntimeError) as err:
+                collector.shutdown()
+                raise CheckpointError(
+                    f"{out / 'checkpoint.pt'}: damaged random streams ({str(err)[:200]})"
+                ) from None
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
         try:

@@ -25,13 +25,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from eval.runs import RunError, load_run
 from vecsim.action import thruster_about
-from vecsim.cli import input_dir, positive_int
+from vecsim.cli import input_dir, positive_int, seed_int
 from vecsim.core import DeployerCore
 from vecsim.manifest import ManifestError, load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
@@ -156,7 +157,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--evals", type=positive_int, default=2, help="environments that score each sequence (default 2)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the searches and the environments")
+    parser.add_argument("--seed", type=seed_int, default=0, help="seed of the searches and the environments")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     args = parser.parse_args(argv)
     try:
@@ -170,7 +171,7 @@ def main(argv=None) -> int:
                     if given is None
                     else (load_manifest if flag == "--manifest" else load_scenario)(given)
                 )
-                if loaded is not None and loaded.source != own:
+                if loaded is not None and Path(loaded.source).resolve() != Path(own).resolve():
                     raise RunError(f"{flag} {given}: the run {args.run} was trained with {own}")
             manifest, scenario, sequence = run.manifest, run.scenario, run.sequence
         else:

@@ -31,9 +31,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vecsim.cli import UsageError, input_dir, input_file, output_file, positive_float, writable_dir
+from vecsim.cli import (
+    UsageError,
+    bounded_float,
+    input_dir,
+    input_file,
+    output_file,
+    positive_float,
+    writable_dir,
+)
 from vecsim.files import read_text
 from vecsim.identification import BarycenterClassifier, ClassifierError, TelemetryError, telemetry_series
+from vecsim.limits import MAX_GAMMA
 from vecsim.scenario import load_scenario
 
 COLUMNS = ("t", "wx", "wy", "wz")
@@ -54,8 +63,8 @@ def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
             f"{path}: not a readable npz of telemetry ({type(err).__name__}: {err})"
         ) from None
     for name, array in (("t", t), ("omega_measured", rates)):
-        if not np.issubdtype(array.dtype, np.number):
-            raise TelemetryError(f"{path}: {name} holds {array.dtype} values, not numbers")
+        if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+            raise TelemetryError(f"{path}: {name} holds {array.dtype} values, not real numbers")
     if t.ndim != 1 or rates.ndim not in (2, 3):
         raise TelemetryError(
             f"{path}: t must be (T,) and omega_measured (T, 3) or (R, T, 3), got {t.shape} and {rates.shape}"
@@ -70,11 +79,14 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if missing:
         raise TelemetryError(f"{path}: missing column(s) {missing}; the header must be t,wx,wy,wz")
     rows = []
-    for line, row in enumerate(reader, start=2):
-        try:
-            rows.append([float(row[c]) for c in COLUMNS])
-        except (TypeError, ValueError):
-            raise TelemetryError(f"{path}: line {line}: not a number in {row}") from None
+    try:
+        for line, row in enumerate(reader, start=2):
+            try:
+                rows.append([float(row[c]) for c in COLUMNS])
+            except (TypeError, ValueError):
+                raise TelemetryError(f"{path}: line {line}: not a number in {str(row)[:200]}") from None
+    except csv.Error as err:
+        raise TelemetryError(f"{path}: not a CSV of telemetry ({err})") from None
     if not rows:
         raise TelemetryError(f"{path}: no samples")
     array = np.array(rows)
@@ -89,6 +101,8 @@ def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if not path.exists():
         raise TelemetryError(f"{path}: no such telemetry file")
     t, rates = _read_npz(path) if path.suffix.lower() == ".npz" else _read_csv(path)
+    if rates.shape[0] == 0:
+        raise TelemetryError(f"{path}: holds no series (omega_measured of shape {rates.shape})")
     if rates.shape[-1] != 3 or rates.shape[-2] != t.shape[0]:
         raise TelemetryError(f"{path}: rates of shape {rates.shape} do not match {t.shape[0]} times")
     bad = np.argwhere(~np.isfinite(rates).all(-1) | ~np.isfinite(t)[None])
@@ -107,6 +121,8 @@ def fit(args) -> int:
     """``fit``: one barycenter per label of the telemetry files, written to ``--out``."""
     if len(args.labels) != len(args.telemetry):
         raise TelemetryError(f"{len(args.telemetry)} telemetry files but {len(args.labels)} labels")
+    if not all(label.strip() for label in args.labels):
+        raise UsageError(f"--labels: a configuration name must not be empty, got {args.labels}")
     samples = args.duration * args.sample_hz
     if abs(samples - round(samples)) > 1e-9 * max(1.0, samples) or round(samples) < 1:
         raise UsageError(
@@ -154,7 +170,10 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     trained = load_scenario("speed").classifier  # the defaults are the training's
     p.add_argument(
-        "--gamma", type=positive_float, default=trained.gamma, help="soft-DTW gamma (default %(default)s)"
+        "--gamma",
+        type=bounded_float(MAX_GAMMA),
+        default=trained.gamma,
+        help="soft-DTW gamma (default %(default)s)",
     )
     p.add_argument(
         "--sample-hz",

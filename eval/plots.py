@@ -28,7 +28,7 @@ from agents.metrics import read_metrics
 from eval.runs import RunError, load_run
 from vecsim.action import AXES, ActionLayout
 from vecsim.calibration import sequence_responses
-from vecsim.cli import UsageError, input_dir, output_dir, positive_int, writable_dir
+from vecsim.cli import UsageError, input_dir, output_dir, positive_int, seed_int, writable_dir
 
 
 def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: str, path: Path) -> None:
@@ -61,10 +61,12 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--realisations", type=positive_int, default=10, help="responses per configuration (default 10)"
     )
-    parser.add_argument("--seed", type=int, default=3, help="seed of the plotted responses")
+    parser.add_argument("--seed", type=seed_int, default=3, help="seed of the plotted responses")
     args = parser.parse_args(argv)
-    if "/" in args.prefix or "\\" in args.prefix:
-        parser.error(f"argument --prefix: a file name prefix, not a path, got {args.prefix!r}")
+    if "/" in args.prefix or "\\" in args.prefix or len(args.prefix) > 100:
+        parser.error(
+            f"argument --prefix: a file name prefix (no path, at most 100 characters), got {args.prefix!r}"
+        )
     try:
         run = load_run(args.run, need=("config.json", "classifier.pt", "best_sequence.json", "metrics.csv"))
         rows = read_metrics(args.run / "metrics.csv")

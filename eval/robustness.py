@@ -43,7 +43,7 @@ def wilson(correct: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
     manifest, scenario, sequence, classifier = run.manifest, run.scenario, run.sequence, run.classifier
-    if "realisations" not in classifier.calibration:
+    if not {"realisations", "seed"} <= set(classifier.calibration):
         raise RunError(
             f"{run.folder / 'classifier.pt'} was not calibrated by simulation (fitted from telemetry?)"
         )
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
             writer.writeheader()
             writer.writerows(rows)
         plot(rows, out, f"{args.run.resolve().name} ({run.scenario.name}, {run.manifest.name})")
-    except (RunError, UsageError, OSError) as err:
+    except (RunError, UsageError, OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     for r in rows:

@@ -17,7 +17,7 @@ from vecsim.files import read_json
 from vecsim.identification import BarycenterClassifier, ClassifierError
 from vecsim.manifest import Manifest, ManifestError, load_manifest
 from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
-from vecsim.sequence import Sequence, SequenceError, load_sequence
+from vecsim.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
 
 
 class RunError(ValueError):
@@ -44,6 +44,8 @@ def load_run(folder: Path, need=("config.json", "classifier.pt", "best_sequence.
         config = RunConfig.from_dict(read_json(folder / "config.json", "run configuration", RunError))
     except (TypeError, ValueError) as err:
         raise RunError(f"{folder / 'config.json'}: not a run configuration of this tool ({err})") from None
+    if not isinstance(config.manifest, str) or not isinstance(config.scenario, str):
+        raise RunError(f"{folder / 'config.json'}: manifest and scenario must be file names")
     try:
         manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
         sequence = load_sequence(folder / "best_sequence.json", manifest)
@@ -51,6 +53,21 @@ def load_run(folder: Path, need=("config.json", "classifier.pt", "best_sequence.
         expected = [manifest.configuration(s).name for s in candidate_stages(scenario, manifest)]
     except (ManifestError, ScenarioError, SequenceError, ClassifierError) as err:
         raise RunError(f"{folder}: {err}") from None
+    if (
+        classifier is not None
+        and classifier.sequence
+        and classifier.sequence != sequence_to_json(sequence, manifest)
+    ):
+        raise RunError(
+            f"{folder / 'best_sequence.json'} is not the sequence that {folder / 'classifier.pt'} was "
+            "calibrated for: not the files of one run"
+        )
+    made_for = classifier.calibration.get("scenario") if classifier is not None else None
+    if made_for is not None and Path(made_for).resolve() != Path(scenario.source).resolve():
+        raise RunError(
+            f"{folder / 'classifier.pt'} was calibrated with the scenario {made_for}, but config.json names "
+            f"{scenario.source}: not the files of one run"
+        )
     if classifier is not None and classifier.configurations != expected:
         raise RunError(
             f"{folder / 'classifier.pt'} identifies {classifier.configurations}, but config.json's manifest "

@@ -105,7 +105,7 @@ def bad(tmp_path_factory, run_dir_module):
     (tmp / "telemetry.csv").write_text("t,wx,wy,wz\n" + rows)
     files["telemetry"] = str(tmp / "telemetry.csv")
     files["huge_slot"] = _manifest_with(tmp, "huge_slot", "slot_duration = 5.0", "slot_duration = 1e308")
-    files["wild_rate"] = _manifest_with(tmp, "wild_rate", "omega0_sigma = 1.0e-4", "omega0_sigma = 1e300")
+    files["wild_rate"] = _manifest_with(tmp, "wild_rate", "omega0_sigma = 1.0e-4", "omega0_sigma = 1.0")
     files["huge_int"] = _manifest_with(tmp, "huge_int", "max_slots = 10", "max_slots = 1" + "0" * 5000)
     files["same_name"] = _manifest_with(
         tmp, "same_name", 'order = ["P1", "P2"]',
@@ -115,14 +115,44 @@ def bad(tmp_path_factory, run_dir_module):
         tmp, "same_aboard", 'order = ["P1", "P2"]',
         'configurations = [{name = "A", aboard = ["P1"]}, {name = "B", aboard = ["P1"]}]',
     )  # fmt: skip
+    big = "1" + "0" * 400  # an integer beyond the range of a float
+    files["bigint_mass"] = _manifest_with(tmp, "bigint_mass", "mass = 10000.0", f"mass = {big}")
+    files["twice_aboard"] = _manifest_with(
+        tmp, "twice_aboard", 'order = ["P1", "P2"]',
+        'configurations = [{name = "A", aboard = ["P1", "P2"]}, {name = "B", aboard = ["P2", "P2"]}]',
+    )  # fmt: skip
+    files["slow_gyro"] = _manifest_with(tmp, "slow_gyro", "rate_hz = 10.0", "rate_hz = 0.1")
+    files["huge_radius"] = _manifest_with(tmp, "huge_radius", "radius = 1.83", "radius = 1e300")
+    files["no_pulse"] = _manifest_with(tmp, "no_pulse", "min_on_time = 0.02 ", "min_on_time = 0.5 ")
+    speed = (ROOT / "configs" / "scenarios" / "speed.toml").read_text()
+    for name, old, new in (("gamma_bigint", "gamma = 0.1 ", f"gamma = {big} "), ("n_init_huge", "n_init = 1", "n_init = 1000000000000"),
+                           ("mib0", "max_iter_barycenter = 100", "max_iter_barycenter = 0"), ("a0_huge", "a0 = 1.0 ", "a0 = 1e308 "),
+                           ("hz03", "sample_hz = 1.0 ", "sample_hz = 0.3 ")):  # fmt: skip
+        assert old in speed, old
+        (tmp / f"{name}.toml").write_text(speed.replace(old, new))
+        files[name] = str(tmp / f"{name}.toml")
+    (tmp / "bigint_thruster.json").write_text('[{"thrusters": [' + big + ", 0, 0, 0, 0, 0]}]")
+    files["bigint_thruster"] = str(tmp / "bigint_thruster.json")
+    np.savez(tmp / "R0.npz", t=np.arange(201) * 0.1, omega_measured=np.zeros((0, 201, 3)))
+    files["R0"] = str(tmp / "R0.npz")
+    (tmp / "bigfield.csv").write_text("t,wx,wy,wz\n" + "0" * 200_000 + ",0,0,0\n")
+    files["bigfield"] = str(tmp / "bigfield.csv")
+    np.savez(tmp / "complex.npz", t=np.arange(201) * (0.1 + 0j), omega_measured=np.zeros((1, 201, 3)))
+    files["complex"] = str(tmp / "complex.npz")
     good = torch.load(run_dir_module / "classifier.pt", weights_only=True)
     for name, change in {
         "no_keys": lambda c: c.pop("barycenters"),
         "gamma0": lambda c: c.update(gamma=0.0),
         "hz0": lambda c: c.update(sample_hz=0.0),
         "few_names": lambda c: c.update(configurations=c["configurations"][:1]),
+        "no_centers": lambda c: c.update(configurations=[], barycenters=c["barycenters"][:0]),
+        "same_names": lambda c: c.update(configurations=["a", "a", "b"]),
+        "format_true": lambda c: c.update(format=True),
+        "gamma_huge": lambda c: c.update(gamma=1e300),
+        "seed_bad": lambda c: c["calibration"].update(seed="x"),
+        "realisations_bad": lambda c: c["calibration"].update(realisations=-3),
     }.items():
-        broken = dict(good)
+        broken = {k: dict(v) if isinstance(v, dict) else v for k, v in good.items()}
         change(broken)
         torch.save(broken, tmp / f"{name}.pt")
         files[name] = str(tmp / f"{name}.pt")
@@ -144,15 +174,22 @@ CASES = [
     (simulate, ["--manifest", "{binary}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
      "not a text file in UTF-8"),
     (simulate, ["--manifest", "{huge_slot}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
-     "simulation.slot_duration 1e+308 s is more than 100000 steps"),
+     "simulation.slot_duration must be finite and at most 1e+09 in magnitude"),
     (simulate, ["--manifest", "{wild_rate}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
-     "noise.omega0_sigma 1e+300 rad/s is above simulation.rate_limit"),
+     "noise.omega0_sigma 1.0 rad/s is above simulation.rate_limit"),
     (simulate, ["--manifest", "{huge_int}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
      "not valid TOML"),
     (simulate, ["--manifest", "{same_name}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
      "configurations 0 and 1 have the same name 'A'"),
     (simulate, ["--manifest", "{same_aboard}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
      "have the same payloads aboard ['P1']"),
+    (simulate, ["--manifest", "{bigint_mass}", *SIM[2:], "--out", "{tmp}/x.npz"], "bus.mass must be finite and at most"),
+    (simulate, ["--manifest", "{twice_aboard}", *SIM[2:], "--out", "{tmp}/x.npz"], "names payload(s) ['P2'] twice"),
+    (simulate, ["--manifest", "{slow_gyro}", *SIM[2:], "--out", "{tmp}/x.npz"], "gyro.rate_hz 0.1 gives no whole number of samples"),
+    (simulate, ["--manifest", "{huge_radius}", *SIM[2:], "--out", "{tmp}/x.npz"], "bus.radius must be finite and at most"),
+    (simulate, ["--manifest", "{no_pulse}", *SIM[2:], "--out", "{tmp}/x.npz"], "no thruster could ever fire"),
+    (simulate, [*SIM[:5], "{bigint_thruster}", "--out", "{tmp}/x.npz"], "field 'thrusters'[0]: not a finite number"),
+    (simulate, [*SIM, "--out", "{tmp}/x.npz", "--seed", "99999999999999999999999"], "argument --seed: must be in 0..2147483647"),
     (simulate, [*SIM[:5], "{adir}", "--out", "{tmp}/x.npz"], "argument --sequence: {adir} is a directory"),
     (simulate, [*SIM[:5], "{latin1}", "--out", "{tmp}/x.npz"], "latin1.json: not a text file in UTF-8"),
     (simulate, [*SIM[:5], "{deep}", "--out", "{tmp}/x.npz"], "not valid JSON: nested too deep"),
@@ -178,7 +215,7 @@ CASES = [
     (train, [*TRAIN, "--out", "/proc/no/run"], "cannot create the folder"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--device", "gpu0"], "'gpu0' is not a torch device"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--gamma", "1.5"], "--gamma must be in (0, 1], got 1.5"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--clip-range", "-1"], "--clip-range must be > 0, got -1.0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--clip-range", "-1"], "--clip-range must be > 0 and <= 10, got -1.0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--ent-coef", "nan"], "--ent-coef must be finite"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--batch-size", "100"], "--batch-size 100 is larger than a rollout"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--eval-envs", "0"], "--eval-envs must be >= 1, got 0"),
@@ -187,12 +224,30 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "100000"], "3,000,000 spacecraft; at most 1,000,000"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--manifest", "{binary}"], "not a text file in UTF-8"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--resume", "--overwrite"], "not allowed with argument"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{gamma_bigint}"], "classifier.gamma must be finite and at most"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{n_init_huge}"], "classifier.n_init must be in 1..100"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{mib0}"], "classifier.max_iter_barycenter must be in 1..10000"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a0_huge}"], "reward.a0 must be finite and at most"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--n-epochs", "100000000000"], "--n-epochs must be >= 1 and <= 1000"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--learning-rate", "1e300"], "--learning-rate must be finite and at most"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--seed", "-1"], "argument --seed: must be in 0..2147483647"),
+    (train, [*TRAIN, "--out", "{tmp}/missing", "--resume"], "holds no checkpoint.pt to continue from"),
     # eval.identify
     (identify, [*CLASSIFY, "{adir}"], "argument --telemetry: {adir} is a directory"),
+    (identify, [*CLASSIFY, "{R0}"], "holds no series"),
+    (identify, [*CLASSIFY, "{bigfield}"], "not a CSV of telemetry"),
+    (identify, [*CLASSIFY, "{complex}"], "holds complex128 values, not real numbers"),
+    (identify, ["classify", "--classifier", "{no_centers}", "--telemetry", "{telemetry}"], "must be one or more and distinct"),
+    (identify, ["classify", "--classifier", "{same_names}", "--telemetry", "{telemetry}"], "must be one or more and distinct"),
+    (identify, ["classify", "--classifier", "{format_true}", "--telemetry", "{telemetry}"], "not a classifier of this tool (format True)"),
+    (identify, ["classify", "--classifier", "{gamma_huge}", "--telemetry", "{telemetry}"], "gamma must be at most 1e+06"),
+    (identify, ["classify", "--classifier", "{seed_bad}", "--telemetry", "{telemetry}"], "calibration seed must be an integer"),
+    (identify, [*FIT, "--duration", "20", "--labels", ""], "a configuration name must not be empty"),
+    (identify, [*FIT[:-1], "/sys/x.pt", "--duration", "20"], "cannot"),
     (identify, [*CLASSIFY, "{latin1_csv}"], "not a text file in UTF-8"),
     (identify, [*CLASSIFY, "{corrupt_npz}"], "not a readable npz of telemetry"),
     (identify, [*CLASSIFY, "{object_npz}"], "not a readable npz of telemetry"),
-    (identify, [*CLASSIFY, "{string_npz}"], "t holds <U3 values, not numbers"),
+    (identify, [*CLASSIFY, "{string_npz}"], "t holds <U3 values, not real numbers"),
     (identify, [*CLASSIFY, "{four_npz}"], "omega_measured (T, 3) or (R, T, 3)"),
     (identify, ["classify", "--classifier", "{no_keys}", "--telemetry", "{telemetry}"],
      "not a classifier of this tool ('barycenters')"),
@@ -225,7 +280,7 @@ CASES = [
     (plots, ["--run", "{run}", "--realisations", "1000000"], "3,000,000 spacecraft; at most"),
     (baselines, ["--population", "100000", "--evals", "10"], "30,000,000 spacecraft"),
     (plots, ["--run", "{afile}"], "argument --run: {afile} is a file, not a folder"),
-    (plots, ["--run", "{run}", "--prefix", "../x"], "a file name prefix, not a path"),
+    (plots, ["--run", "{run}", "--prefix", "../x"], "a file name prefix (no path, at most 100 characters)"),
     # eval.baselines
     (baselines, ["--manifest", "{binary}"], "not a text file in UTF-8"),
     (baselines, ["--manifest", "nowhere"], "is neither a file nor a shipped manifest"),
@@ -243,6 +298,14 @@ CASES = [
     (compare, ["--threads", "0"], "argument --threads: must be an integer >= 1, got '0'"),
     (compare, ["--repeats", "0"], "argument --repeats: must be an integer >= 1, got '0'"),
     (compare, ["--cases", "nope"], "unknown case(s) ['nope']"),
+    (compare, ["--cases", ","], "--cases names no case"),
+    (compare, ["--gamma", "1e300"], "argument --gamma: must be at most 1e+06"),
+    (compare, ["--seed", "-1"], "argument --seed: must be in 0..2147483647"),
+    (bench, ["sim", "--seconds", "0.05"], "--seconds 0.05 is less than one simulation step"),
+    (bench, ["sim", "--seconds", "1e300"], "argument --seconds: must be at most 3600"),
+    (bench, ["sim", "--batches", "1000000000"], "must be at most 1,000,000 spacecraft"),
+    (bench, ["env", "--steps", "100000000"], "argument --steps: must be at most 1000"),
+    (bench, ["env", "--num-envs", "100000000", "--steps", "1"], "spacecraft; at most 1,000,000"),
 ]  # fmt: skip
 
 
@@ -346,3 +409,40 @@ def test_every_command_as_python_dash_m(module, argv, tmp_path):
     """The same refusals through ``python -m``: exit status 2, one error, no traceback."""
     done = subprocess.run([sys.executable, "-m", module, *argv], cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_overwrite_keeps_the_old_run_when_the_new_settings_are_refused(bad, tmp_path):
+    import shutil
+
+    run = tmp_path / "old"
+    shutil.copytree(bad["run"], run)
+    before = checksum(run)
+    code, _, err = run_command(train, [*TRAIN, "--out", str(run), "--overwrite", "--scenario", bad["hz03"]])
+    assert code == 2 and "classifier.sample_hz 0.3" in err and checksum(run) == before
+
+
+def test_damaged_checkpoint_internals_are_refused_by_name(tmp_path):
+    out = tmp_path / "run"
+    assert run_command(train, [*TRAIN, "--out", str(out)])[0] == 0
+    good = torch.load(out / "checkpoint.pt", weights_only=True)
+    for key, value, message in (("frames", "x", "are not counts"), ("actor", {}, "damaged networks"),
+                                ("torch_rng", torch.zeros(3), "damaged random streams")):  # fmt: skip
+        torch.save({**good, key: value}, out / "checkpoint.pt")
+        code, _, err = run_command(train, [*TRAIN, "--out", str(out), "--resume", "--total-frames", "16"])
+        assert code == 2 and message in err and "Traceback" not in err, err
+
+
+def test_mixed_run_files_are_refused(bad, tmp_path):
+    """Another run's sequence beside a classifier, or a metrics.csv that is not one."""
+    import shutil
+
+    run = tmp_path / "mixed"
+    shutil.copytree(bad["run"], run)
+    (run / "best_sequence.json").write_text(json.dumps([{"thrusters": [1, 0, 0, 0, 0, 0]}]))
+    for main in (robustness, plots):
+        code, _, err = run_command(main, ["--run", str(run)])
+        assert code == 2 and "is not the sequence that" in err, err
+    shutil.copy(Path(bad["run"]) / "best_sequence.json", run / "best_sequence.json")
+    (run / "metrics.csv").write_bytes(b"garbage\x00\n1,2\n")
+    code, _, err = run_command(plots, ["--run", str(run)])
+    assert code == 2 and "not a metrics file of this trainer" in err, err

@@ -52,7 +52,7 @@ def test_layers_import_downwards_only():
 
 # vecsim's modules from the bottom up: each may import only those before it
 VECSIM_ORDER = [
-    "files", "cli", "action", "massprops", "manifest", "scenario", "noise", "actuators", "dynamics",
+    "limits", "files", "cli", "action", "massprops", "manifest", "scenario", "noise", "actuators", "dynamics",
     "rollout",
     "sequence", "simulate", "softdtw", "barycenter", "clustering", "scoring", "identification", "clusterers",
     "core", "calibration", "env", "gym_env",

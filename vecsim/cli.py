@@ -13,6 +13,8 @@ import argparse
 import math
 from pathlib import Path
 
+from vecsim.limits import MAX_SEED
+
 
 class UsageError(ValueError):
     """An argument that cannot be used, found after parsing; the message names the flag."""
@@ -38,6 +40,41 @@ def positive_float(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return value
+
+
+def seed_int(text: str) -> int:
+    """A seed: an integer in 0..2**31 - 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be in 0..{MAX_SEED}, got {text!r}")
+    return value
+
+
+def bounded_float(high: float):
+    """A finite number > 0 and at most ``high`` (gamma: beyond 1e6 every soft-DTW is one number)."""
+
+    def parse(text: str) -> float:
+        value = positive_float(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be at most {high:g}, got {text!r}")
+        return value
+
+    return parse
+
+
+def bounded_int(high: int):
+    """An integer in 1..``high``."""
+
+    def parse(text: str) -> int:
+        value = positive_int(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be at most {high}, got {text!r}")
+        return value
+
+    return parse
 
 
 def number_list(kind=float):

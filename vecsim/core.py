@@ -44,13 +44,12 @@ from vecsim.action import ActionLayout
 from vecsim.clusterers import IncrementalClusterer, KMeansClusterer
 from vecsim.dynamics import Plant, State, initial_state
 from vecsim.identification import boxcar_means, relative_series
+from vecsim.limits import MAX_SPACECRAFT
 from vecsim.manifest import Manifest, ManifestError, steps_in
 from vecsim.noise import Realisation, draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_slot
 from vecsim.scenario import Scenario, candidate_stages
 from vecsim.scoring import f1_best_permutation
-
-MAX_SPACECRAFT = 1_000_000  # about 2 GB of state and response at the shipped manifests' sizes
 
 
 class StepResult(NamedTuple):

@@ -10,8 +10,11 @@ mark, as spreadsheets write it, is accepted.
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from pathlib import Path
+
+from vecsim.limits import MAX_MAGNITUDE
 
 
 def read_text(path: str | Path, kind: str, error: type[Exception]) -> str:
@@ -55,6 +58,18 @@ def read_json(path: str | Path, kind: str, error: type[Exception]):
         raise error(f"{path}: not valid JSON: nested too deep") from None
     except ValueError as err:  # an integer too long to convert
         raise error(f"{path}: not valid JSON: {str(err)[:120]}") from None
+
+
+def as_number(value, limit: float = MAX_MAGNITUDE) -> float | None:
+    """``value`` as a float when it is a real number (not a bool) of magnitude at most ``limit``;
+    else None (NaN, infinity, an integer too large for a float, a string)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) and abs(number) <= limit else None
 
 
 def check_table(source: str, name: str, table, known, error: type[Exception]) -> dict:

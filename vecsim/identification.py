@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from vecsim.barycenter import softdtw_barycenter
+from vecsim.limits import MAX_GAMMA, MAX_SEED
 from vecsim.softdtw import cdist_soft_dtw
 
 FORMAT = 2  # classifier.pt; format 1 (the same keys, duration only in the sequence) is read too
@@ -192,7 +193,13 @@ class BarycenterClassifier:
 
     # ------------------------------------------------------------------------------ file format
     def save(self, path: str | Path) -> None:
-        """Write ``classifier.pt`` (the module docstring)."""
+        """Write ``classifier.pt`` (the module docstring); OSError when the file cannot be written."""
+        try:
+            self._save(path)
+        except RuntimeError as err:  # torch reports a refused file as a RuntimeError
+            raise OSError(f"{path}: cannot write the classifier ({str(err).splitlines()[0][:200]})") from None
+
+    def _save(self, path) -> None:
         torch.save(
             {"format": FORMAT, "configurations": list(self.configurations), "barycenters": self.barycenters,
              "gamma": self.gamma, "sample_hz": self.sample_hz, "rate_scale": self.rate_scale,
@@ -220,7 +227,11 @@ class BarycenterClassifier:
 
     @classmethod
     def _from_dict(cls, data) -> BarycenterClassifier:
-        if not isinstance(data, dict) or data.get("format") not in (1, FORMAT):
+        if (
+            not isinstance(data, dict)
+            or isinstance(data.get("format"), bool)
+            or data.get("format") not in (1, FORMAT)
+        ):
             raise ValueError(
                 f"format {data.get('format') if isinstance(data, dict) else type(data).__name__}"
             )
@@ -240,6 +251,8 @@ class BarycenterClassifier:
             or not all(isinstance(n, str) for n in names)
         ):
             raise ValueError(f"{len(centers)} barycenters need as many configuration names, got {names!r}")
+        if not names or len(set(names)) != len(names):
+            raise ValueError(f"configuration names must be one or more and distinct, got {names!r}")
         numbers = {key: data[key] for key in ("gamma", "sample_hz", "rate_scale", "threshold")}
         numbers["duration"] = duration
         for key, value in numbers.items():
@@ -247,8 +260,14 @@ class BarycenterClassifier:
                 raise ValueError(f"{key} must be a finite number, got {value!r}")
             if key != "threshold" and not value > 0:
                 raise ValueError(f"{key} must be > 0, got {value!r}")
+        if numbers["gamma"] > MAX_GAMMA:
+            raise ValueError(f"gamma must be at most {MAX_GAMMA:g}, got {numbers['gamma']!r}")
         old = ("manifest", "scenario", "stages", "held_out_accuracy", "realisations", "seed")
         calibration = dict(data.get("calibration") or {k: data[k] for k in old if k in data})
+        for key, low, high in (("realisations", 1, 10_000), ("seed", 0, MAX_SEED)):
+            value = calibration.get(key, low)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"calibration {key} must be an integer in {low}..{high}, got {value!r}")
         return cls(
             configurations=names, barycenters=centers.double(), sequence=sequence, calibration=calibration,
             **{k: float(v) for k, v in numbers.items()},

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vecsim.files import check_table, read_toml
+from vecsim.files import as_number, check_table, read_toml
+from vecsim.limits import MAX_MAGNITUDE, MAX_SLOT_STEPS, MAX_SLOTS
 from vecsim.massprops import (
     Box,
     Configuration,
@@ -31,8 +32,6 @@ class ManifestError(ValueError):
 
 
 REQUIRED = object()  # marks a required key in the schemas below
-MAX_SLOTS = 1000  # slots an episode; bounds the memory of an episode's response
-MAX_SLOT_STEPS = 100_000  # integration steps a slot; a longer slot is a typo, not a manoeuvre
 
 # section -> {key: (kind, default)}; kinds: "float", "int", "vector3", "matrix", "str", "strings".
 SCHEMA = {
@@ -198,9 +197,12 @@ def _coerce(source: str, key: str, kind: str, value):
     if kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ManifestError(f"{where} must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ManifestError(f"{where} must be finite, got {value!r}")
-        return float(value)
+        number = as_number(value)
+        if number is None:
+            raise ManifestError(
+                f"{where} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}"
+            )
+        return number
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ManifestError(f"{where} must be an integer, got {value!r}")
@@ -215,14 +217,16 @@ def _coerce(source: str, key: str, kind: str, value):
         return value
     try:
         array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ManifestError(f"{where} must be numeric, got {value!r}") from None
     if kind == "vector3" and array.shape != (3,):
         raise ManifestError(f"{where} must be 3 numbers, got {value!r}")
     if kind == "matrix" and (array.ndim != 2 or array.size == 0):
         raise ManifestError(f"{where} must be a non-empty list of rows, got {value!r}")
-    if not np.all(np.isfinite(array)):
-        raise ManifestError(f"{where} must be finite, got {value!r}")
+    if not np.all(np.isfinite(array)) or np.abs(array).max() > MAX_MAGNITUDE:
+        raise ManifestError(
+            f"{where} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}"
+        )
     return array
 
 
@@ -419,10 +423,20 @@ def _check_steps(source: str, sim: dict, thr: dict, gyro: dict) -> None:
             f"{source}: gyro.rate_hz {gyro['rate_hz']} gives a sample period that is not a whole "
             f"number of simulation.dt {dt} s steps"
         )
+    if steps_in(sim["slot_duration"], 1.0 / gyro["rate_hz"]) is None:
+        raise ManifestError(
+            f"{source}: gyro.rate_hz {gyro['rate_hz']} gives no whole number of samples (at least one) "
+            f"in a simulation.slot_duration of {sim['slot_duration']} s"
+        )
     if dt > 1.0 / thr["pwm_frequency"]:
         raise ManifestError(
             f"{source}: simulation.dt {dt} s is longer than the PWM period "
             f"{1.0 / thr['pwm_frequency']} s (thrusters.pwm_frequency)"
+        )
+    if thr["min_on_time"] >= 1.0 / thr["pwm_frequency"]:
+        raise ManifestError(
+            f"{source}: thrusters.min_on_time {thr['min_on_time']} s is not shorter than the PWM period "
+            f"{1.0 / thr['pwm_frequency']} s: no thruster could ever fire"
         )
 
 

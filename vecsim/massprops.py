@@ -73,7 +73,9 @@ def _rotation(name: str, rotation) -> np.ndarray:
         return np.eye(3)
     r = np.asarray(rotation, dtype=np.float64)
     if r.shape != (3, 3) or not np.all(np.isfinite(r)):
-        raise PhysicsError(f"{name}: rotation must be a finite 3x3 matrix, got {rotation!r}")
+        raise PhysicsError(
+            f"{name}: rotation must be a finite 3x3 matrix, got {np.asarray(rotation).tolist()!r}"
+        )
     if np.abs(r @ r.T - np.eye(3)).max() > 1e-9 or np.linalg.det(r) < 0.0:
         raise PhysicsError(f"{name}: rotation is not a proper orthonormal matrix: {r.tolist()!r}")
     return r
@@ -236,6 +238,9 @@ def deployment_configurations(bus: Body, payloads: dict, order) -> list[Configur
 def configuration(bus: Body, payloads: dict, aboard, stage: int = 0, name: str = "") -> Configuration:
     """The configuration with exactly the payloads ``aboard`` (names) attached to ``bus``."""
     aboard = tuple(aboard)
+    twice = sorted({p for p in aboard if aboard.count(p) > 1})
+    if twice:
+        raise PhysicsError(f"configuration {name or list(aboard)} names payload(s) {twice} twice")
     unknown = [p for p in aboard if p not in payloads]
     if unknown:
         raise PhysicsError(f"configuration names unknown payload(s) {unknown!r}")

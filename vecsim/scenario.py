@@ -9,12 +9,12 @@ checked by the trainer, which owns those settings (``agents.config``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import MISSING, dataclass, fields
 from importlib import resources
 from pathlib import Path
 
-from vecsim.files import check_table, read_toml
+from vecsim.files import as_number, check_table, read_toml
+from vecsim.limits import MAX_GAMMA, MAX_MAGNITUDE
 
 
 class ScenarioError(ValueError):
@@ -87,12 +87,15 @@ def _typed(source: str, key: str, value, kind: type):
         ):
             raise ScenarioError(f"{source}: {key} must be a list of integers, got {value!r}")
         return tuple(value)
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        number = as_number(value)
+        if number is None:
+            raise ScenarioError(
+                f"{source}: {key} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}"
+            )
+        return number
     if not isinstance(value, kind) or isinstance(value, bool):
         raise ScenarioError(f"{source}: {key} must be {kind.__name__}, got {value!r}")
-    if kind is float and not math.isfinite(value):
-        raise ScenarioError(f"{source}: {key} must be finite, got {value!r}")
     return value
 
 
@@ -132,9 +135,16 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     for key in ("gamma", "sample_hz", "rate_scale"):
         if not getattr(c, key) > 0:
             raise ScenarioError(f"{source}: classifier.{key} must be > 0, got {getattr(c, key)!r}")
-    for key in ("realisations", "max_iter", "n_init"):
-        if getattr(c, key) < 1:
-            raise ScenarioError(f"{source}: classifier.{key} must be >= 1, got {getattr(c, key)!r}")
+    for key, high in (
+        ("realisations", 10_000),
+        ("max_iter", 10_000),
+        ("n_init", 100),
+        ("max_iter_barycenter", 10_000),
+    ):
+        if not 1 <= getattr(c, key) <= high:
+            raise ScenarioError(f"{source}: classifier.{key} must be in 1..{high}, got {getattr(c, key)!r}")
+    if c.gamma > MAX_GAMMA:
+        raise ScenarioError(f"{source}: classifier.gamma must be at most {MAX_GAMMA:g}, got {c.gamma!r}")
     return Scenario(
         name=str(data.get("name", Path(source).stem)),
         description=str(data.get("description", "")),

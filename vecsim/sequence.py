@@ -14,14 +14,13 @@ normalised exactly as the environment's action space is (``vecsim.action``). A b
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from vecsim.action import ActionLayout
-from vecsim.files import read_json
+from vecsim.files import as_number, read_json
 from vecsim.manifest import Manifest, steps_in
 
 
@@ -56,15 +55,11 @@ def parse_sequence(data, manifest: Manifest, source: str = "<sequence>") -> Sequ
             raise SequenceError(
                 f"{where}: unknown field {unknown[0]!r} (fields: duration, {', '.join(groups)})"
             )
-        duration = slot.get("duration", manifest.simulation.slot_duration)
-        if (
-            isinstance(duration, bool)
-            or not isinstance(duration, (int, float))
-            or not math.isfinite(duration)
-            or duration <= 0
-        ):
-            raise SequenceError(f"{where}, field 'duration': must be a positive number, got {duration!r}")
-        if steps_in(float(duration), dt) is None:
+        given = slot.get("duration", manifest.simulation.slot_duration)
+        duration = as_number(given)
+        if duration is None or duration <= 0:
+            raise SequenceError(f"{where}, field 'duration': must be a positive number, got {given!r}")
+        if steps_in(duration, dt) is None:
             raise SequenceError(
                 f"{where}, field 'duration': {duration} s is not a whole number of {dt} s steps"
             )
@@ -76,7 +71,7 @@ def parse_sequence(data, manifest: Manifest, source: str = "<sequence>") -> Sequ
                 got = f"{len(values)} values" if isinstance(values, list) else repr(values)
                 raise SequenceError(f"{where}, field {name!r}: expected {width} values, got {got}")
             for k, value in enumerate(values):
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                if as_number(value) is None:
                     raise SequenceError(f"{where}, field {name!r}[{k}]: not a finite number: {value!r}")
                 if not low <= value <= high:
                     raise SequenceError(

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vecsim.cli import UsageError, device, input_file, output_file, positive_int, writable_dir
+from vecsim.cli import UsageError, device, input_file, output_file, positive_int, seed_int, writable_dir
 from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import Manifest, ManifestError, load_manifest
 from vecsim.noise import draw_realisation, measure_rates
@@ -146,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--realisations", type=positive_int, default=10,
         help="noisy simulations of the configuration (default 10)",
     )  # fmt: skip
-    parser.add_argument("--seed", type=int, default=0, help="seed of every noise draw (default 0)")
+    parser.add_argument("--seed", type=seed_int, default=0, help="seed of every noise draw (default 0)")
     parser.add_argument(
         "--no-noise", action="store_true", help="nominal actuators, no disturbance, perfect gyro"
     )
@@ -180,11 +180,15 @@ def main(argv=None) -> int:
             noise=not args.no_noise, omega0=args.omega0,
             dtype=torch.float32 if args.float32 else torch.float64, device=args.device,
         )  # fmt: skip
-        bad = [k for k in ("omega_true", "quaternion", "wheel_speed") if not np.isfinite(result[k]).all()]
+        bad = [
+            k
+            for k in ("omega_true", "omega_measured", "quaternion", "wheel_speed")
+            if not np.isfinite(result[k]).all()
+        ]
         if bad:
             raise UsageError(
-                f"the simulation diverged ({', '.join(bad)} not finite): the initial rate "
-                f"({'--omega0' if args.omega0 is not None else 'noise.omega0_sigma'}) is too large"
+                f"the simulation diverged ({', '.join(bad)} not finite): the initial rate, a torque or a "
+                f"noise level of {args.manifest} (or --omega0) is too large to integrate"
             )
         writable_dir(args.out.parent, "--out")
         with open(args.out, "wb") as handle:  # exactly this file: np.savez would append .npz to a name

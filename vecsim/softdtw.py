@@ -34,6 +34,8 @@ import math
 
 import torch
 
+from vecsim.limits import MAX_GAMMA
+
 try:
     from vecsim import _softdtw_kernel as _kernel
 except ImportError:  # not compiled on this machine: the torch path serves
@@ -59,6 +61,8 @@ def check_gamma(gamma) -> float:
         raise ValueError(f"gamma must be a finite number > 0, got {gamma!r}") from None
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"gamma must be a finite number > 0, got {gamma!r}")
+    if value > MAX_GAMMA:
+        raise ValueError(f"gamma must be at most {MAX_GAMMA:g} (a soft-min over everything), got {gamma!r}")
     return value
 
 

@@ -41,9 +41,10 @@ from tslearn.metrics import soft_dtw_alignment
 from eval.bench.workloads import simulated_responses
 from vecsim import softdtw
 from vecsim.barycenter import barycenter_objective, softdtw_barycenter
-from vecsim.cli import positive_float, positive_int
+from vecsim.cli import bounded_float, positive_int, seed_int
 from vecsim.clusterers import IncrementalClusterer
 from vecsim.clustering import SoftDTWKMeans
+from vecsim.limits import MAX_GAMMA
 from vecsim.scenario import Classifier
 from vecsim.scoring import f1_best_permutation
 from vecsim.softdtw import cdist_soft_dtw, soft_dtw
@@ -300,13 +301,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--cases", default=",".join(CASES), help=f"comma-separated subset of {','.join(CASES)}"
     )
     parser.add_argument(
-        "--gamma", type=positive_float, default=1.0, help="soft-DTW gamma (default 1.0, tslearn's)"
+        "--gamma", type=bounded_float(MAX_GAMMA), default=1.0, help="soft-DTW gamma (default 1.0, tslearn's)"
     )
     parser.add_argument(
         "--max-iter", type=positive_int, default=10, help="k-means iterations, both sides (default 10)"
     )
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the random case and of the initial centers"
+        "--seed", type=seed_int, default=0, help="seed of the random case and of the initial centers"
     )
     parser.add_argument(
         "--repeats", type=positive_int, default=2,
@@ -323,6 +324,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     cases = [c for c in args.cases.split(",") if c]
     unknown = [c for c in cases if c not in CASES]
+    if not cases:
+        print(f"error: --cases names no case; cases are {', '.join(CASES)}", file=sys.stderr)
+        return 2
     if unknown:
         print(f"error: unknown case(s) {unknown}; cases are {', '.join(CASES)}", file=sys.stderr)
         return 2

@@ -42,10 +42,11 @@ import torch
 from eval.bench.numpy_sim import NumpySpacecraft
 from eval.bench.reference_env import ReferenceDeployerEnv
 from vecsim.action import ActionLayout, thruster_about
-from vecsim.cli import device, number_list, positive_float, positive_int
+from vecsim.cli import bounded_float, bounded_int, device, number_list, positive_float, positive_int, seed_int
 from vecsim.clusterers import IncrementalClusterer, KMeansClusterer
 from vecsim.core import BatchedSimulator
 from vecsim.dynamics import Plant, initial_state
+from vecsim.limits import MAX_SPACECRAFT
 from vecsim.manifest import ManifestError, load_manifest
 from vecsim.noise import draw_realisation
 from vecsim.rollout import run_slot
@@ -124,6 +125,12 @@ def bench_numpy_sim(manifest, batch: int, steps: int, repeats: int) -> float:
 def sim(args) -> dict:
     manifest = load_manifest(args.manifest)
     steps = round(args.seconds / manifest.simulation.dt)
+    if steps < 1:
+        raise ValueError(
+            f"--seconds {args.seconds:g} is less than one simulation step of {manifest.simulation.dt} s"
+        )
+    if max(args.batches) > MAX_SPACECRAFT or args.numpy_batch > MAX_SPACECRAFT:
+        raise ValueError(f"--batches and --numpy-batch must be at most {MAX_SPACECRAFT:,} spacecraft")
     numpy_rate = bench_numpy_sim(manifest, args.numpy_batch, steps, args.repeats)
     rows = []
     for batch in args.batches:
@@ -398,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--numpy-batch", type=positive_int, default=16, help="spacecraft the numpy loop runs (default 16)"
     )
     p.add_argument(
-        "--seconds", type=positive_float, default=5.0, help="simulated seconds per run (default 5)"
+        "--seconds", type=bounded_float(3600.0), default=5.0, help="simulated seconds per run (default 5)"
     )
     p.add_argument("--repeats", type=positive_int, default=3, help="runs per measurement; the best is kept")
     p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
@@ -412,14 +419,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--n-steps", type=positive_int, default=20, help="steps per environment per update (default 20)"
     )
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
-    p.add_argument("--seed", type=int, default=0, help="seed of both runs")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of both runs")
     p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("env", help="environment steps per second against the reference environment")
     p.add_argument(
         "--num-envs", type=number_list(int), default=[1, 16, 64, 256], help="DeployerEnv batch sizes"
     )
-    p.add_argument("--steps", type=positive_int, default=10, help="steps per run (default 10, one episode)")
+    p.add_argument(
+        "--steps", type=bounded_int(1000), default=10, help="steps per run (default 10, one episode)"
+    )
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
     p.add_argument("--manifest", default="deployer", help="manifest file or shipped name (default deployer)")
     p.add_argument(
@@ -428,7 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=list(MODES),
         help="clusterer modes, comma-separated (default exact,incremental)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the actions and the environments")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the actions and the environments")
     p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
@@ -443,7 +452,7 @@ def main(argv=None) -> int:
     ]
     try:
         result = run(args)
-    except (ManifestError, ScenarioError) as err:
+    except (ManifestError, ScenarioError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if args.json:

@@ -1,0 +1,8 @@
+"""The bounds every input is checked against, in one place (each refusal names its bound)."""
+
+MAX_MAGNITUDE = 1e9  # SI values beyond this are typos (10 t is 1e4 kg; 1e300 overflows the physics)
+MAX_GAMMA = 1e6  # soft-DTW smoothing: beyond it the soft-min is a plain mean and the values overflow
+MAX_SEED = 2**31 - 1  # numpy RandomState takes 32-bit seeds; offsets (seed + 1, ...) need headroom
+MAX_SPACECRAFT = 1_000_000  # simulated at once: about 2 GB of state and response at the shipped sizes
+MAX_SLOTS = 1000  # slots an episode; bounds the memory of an episode's response
+MAX_SLOT_STEPS = 100_000  # integration steps a slot; a longer slot is a typo, not a manoeuvre

@@ -121,3 +121,22 @@ def test_cuda_matches_cpu(deployer):
     cpu = simulate(deployer, 1, seq, realisations=3, seed=2)
     gpu = simulate(deployer, 1, seq, realisations=3, seed=2, device="cuda")
     np.testing.assert_allclose(gpu["omega_true"], cpu["omega_true"], rtol=1e-12, atol=1e-15)
+
+
+def test_fused_step_equals_the_eager_step_to_round_off(deployer):
+    """The compiled step (torch.compile) runs the same equations: same rates to 1e-12, whatever
+    the batch, and the same numbers again for the same seed."""
+    from vecsim.rollout import run_slot
+
+    g = torch.Generator().manual_seed(3)
+    action = torch.rand(13, generator=g, dtype=F64)
+    for batch in (2, 7):
+        realisation = draw_realisation(deployer, (batch,), torch.Generator().manual_seed(batch))
+        plant = plant_for(deployer, [k % 3 for k in range(batch)], realisation)
+        state = initial_state(plant, realisation.omega0)
+        eager = run_slot(plant, state, action, 20, 1)
+        fused = run_slot(plant, state, action, 20, 1, fused=True)
+        again = run_slot(plant, state, action, 20, 1, fused=True)
+        torch.testing.assert_close(fused[1].omega, eager[1].omega, rtol=1e-12, atol=1e-18)
+        torch.testing.assert_close(fused[2].wheel_energy, eager[2].wheel_energy, rtol=1e-12, atol=1e-12)
+        assert torch.equal(fused[1].omega, again[1].omega)

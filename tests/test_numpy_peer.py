@@ -1,6 +1,7 @@
 """The numpy peer (eval.bench.numpy_sim) integrates the same model: it matches vecsim to round-off."""
 
 import numpy as np
+import pytest
 import torch
 
 from eval.bench.numpy_sim import NumpySpacecraft
@@ -9,7 +10,9 @@ from vecsim.noise import Realisation, draw_realisation
 from vecsim.rollout import run_slot
 
 
-def test_numpy_peer_matches_torch_simulator(deployer):
+@pytest.mark.parametrize("fused", [False, True], ids=["eager", "fused"])
+def test_numpy_peer_matches_torch_simulator(deployer, fused):
+    """Both the eager and the compiled (fused) step of vecsim agree with the peer to 1e-9."""
     g = torch.Generator().manual_seed(9)
     realisation = draw_realisation(deployer, (3,), g)
     inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in deployer.configurations])
@@ -23,7 +26,7 @@ def test_numpy_peer_matches_torch_simulator(deployer):
     )
     torch_rates = []
     for action in actions:
-        state, samples, _ = run_slot(plant, state, torch.as_tensor(action), 50, 1)
+        state, samples, _ = run_slot(plant, state, torch.as_tensor(action), 50, 1, fused=fused)
         torch_rates.append(samples.omega)
     torch_rates = torch.cat(torch_rates, dim=-2).numpy()
     for b in range(3):

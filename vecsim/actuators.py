@@ -16,7 +16,6 @@ Shapes: ``*S`` is any batch shape; ``N`` thrusters, ``M`` wheels.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -53,7 +52,8 @@ def valve_step(
 
     valve: (*S, N) opening in [0, 1] at ``t0``; on_time: (*S, N) s of each period that the valve
     is commanded open, the command being open during ``[kT, kT + on_time)`` of period k;
-    ``t0``: s since the PWM carrier started (the start of the slot); ``dt <= period``.
+    ``t0``: s since the PWM carrier started (the start of the slot), a float or a 0-dim tensor;
+    ``dt <= period``.
 
     The valve obeys ``tau du/dt = c(t) - u``. On a segment of length s with constant command c,
     ``u(s) = c + (u0 - c) exp(-s / tau)`` and its integral is
@@ -61,15 +61,15 @@ def valve_step(
     on until ``k0 T + on``, off until ``(k0 + 1) T``, on until ``(k0 + 1) T + on``, then off.
     ``tau = 0`` is an ideal valve.
     """
+    t0 = torch.as_tensor(t0, dtype=on_time.dtype, device=on_time.device)  # a tensor: one compiled graph
     t1 = t0 + dt
-    k0 = math.floor(t0 / period)
-    start = k0 * period
+    start = torch.floor(t0 / period) * period
     edges = (
         (on_time + start).clamp(t0, t1),
-        torch.full_like(on_time, start + period).clamp(t0, t1),
+        (start + period).expand_as(on_time).clamp(t0, t1),
         (on_time + start + period).clamp(t0, t1),
     )
-    bounds = (torch.full_like(on_time, t0), *edges, torch.full_like(on_time, t1))
+    bounds = (t0.expand_as(on_time), *edges, t1.expand_as(on_time))
     integral = torch.zeros_like(valve)
     for segment, command in enumerate((1.0, 0.0, 1.0, 0.0)):
         length = bounds[segment + 1] - bounds[segment]

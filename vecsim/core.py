@@ -68,7 +68,10 @@ class StepResult(NamedTuple):
 
 class BatchedSimulator:
     """The core's default simulator: every spacecraft of every environment in one torch program
-    (``vecsim.rollout.run_slot``)."""
+    (``vecsim.rollout.run_slot``); ``fused`` runs the compiled step."""
+
+    def __init__(self, fused: bool = False):
+        self.fused = fused
 
     def reset(self, plant: Plant, envs: list[int]) -> None:
         """Environments ``envs`` start new episodes on ``plant`` (nothing to do: the state is the core's)."""
@@ -77,7 +80,9 @@ class BatchedSimulator:
         """Hold ``action`` (E, A) for ``n_steps`` steps on every spacecraft (E, C, R). Returns the
         new state, the true rates at the gyro samples (E, C, R, n, 3) rad/s, the thruster on-time
         (E, C, R, N) s and the wheel energy (E, C, R, M) J."""
-        state, samples, usage = run_slot(plant, state, action[:, None, None, :], n_steps, sample_every)
+        state, samples, usage = run_slot(
+            plant, state, action[:, None, None, :], n_steps, sample_every, self.fused
+        )
         return state, samples.omega, usage.thruster_on_time, usage.wheel_energy
 
 

@@ -54,25 +54,53 @@ def gyro_period_steps(manifest: Manifest, dt: float | None = None) -> int:
     return n
 
 
+def step_and_sample(
+    plant: Plant, state: State, action: torch.Tensor, t_slot
+) -> tuple[State, object, Samples]:
+    """One ``vecsim.dynamics.step`` and the sampled quantities of its new state."""
+    state, used = step(plant, state, action, t_slot)
+    return state, used, sample(plant, state)
+
+
+_fused = None
+
+
+def fused_step_and_sample():
+    """``step_and_sample`` compiled by ``torch.compile`` (inductor: the few hundred small tensor
+    operations of a step become a few fused loops), for any batch size. The first call in a
+    process compiles it (about 20 s here; a few seconds once inductor's on-disk cache holds it)."""
+    global _fused
+    if _fused is None:
+        _fused = torch.compile(step_and_sample, dynamic=True)
+    return _fused
+
+
 def run_slot(
-    plant: Plant, state: State, action: torch.Tensor, n_steps: int, sample_every: int
+    plant: Plant, state: State, action: torch.Tensor, n_steps: int, sample_every: int, fused: bool = False
 ) -> tuple[State, Samples, Usage]:
     """Hold ``action`` (*S, A) (or (A,), shared) for ``n_steps`` steps from the start of a slot.
 
     Returns the final state, the samples taken after every ``sample_every``-th step
-    (``n_steps // sample_every`` of them) and the slot's actuator usage.
+    (``n_steps // sample_every`` of them) and the slot's actuator usage. ``fused`` runs the
+    compiled step (``fused_step_and_sample``): the same equations, to round-off.
     """
     action = action.to(dtype=plant.inertia.dtype, device=plant.inertia.device)
     action = action.expand(plant.batch_shape + (plant.action_size,))
     on_time = torch.zeros_like(state.valve)
     energy = torch.zeros_like(state.wheel_current)
     taken = []
+    like = dict(dtype=plant.inertia.dtype, device=plant.inertia.device)
     for k in range(n_steps):
-        state, used = step(plant, state, action, k * plant.dt)
+        if fused:  # t_slot as a tensor: one compiled graph for every k
+            state, used, now = fused_step_and_sample()(
+                plant, state, action, torch.tensor(k * plant.dt, **like)
+            )
+        else:
+            state, used = step(plant, state, action, k * plant.dt)
         on_time = on_time + used.thruster_opening * plant.dt
         energy = energy + used.wheel_power * plant.dt
         if (k + 1) % sample_every == 0:
-            taken.append(sample(plant, state))
+            taken.append(now if fused else sample(plant, state))
     samples = Samples(*(torch.cat(parts, dim=-2) for parts in zip(*taken))) if taken else None
     return state, samples, Usage(on_time, energy)
 

@@ -379,7 +379,7 @@ def test_run_files_of_different_manifests_are_refused(bad, tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_in_training_says_how_to_resume(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "agents.train", *TRAIN, "--total-frames", "400", "--out", str(out)]
+    cmd = [sys.executable, "-m", "agents.train", *TRAIN, "--total-frames", "100000", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not (out / "checkpoint.pt").exists() and time.time() < deadline and proc.poll() is None:

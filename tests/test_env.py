@@ -170,7 +170,9 @@ def test_candidate_set_narrowed_to_one_deployment_event():
 
 
 def test_reference_env_reproduces_the_batched_core():
-    ours, ref = DeployerGymEnv(seed=3), ReferenceDeployerEnv(seed=3)
+    """The reference (tslearn) is the exact mode's peer: exact k-means in float64."""
+    exact = scenario(classifier={"mode": "exact", "dtype": "float64"})
+    ours, ref = DeployerGymEnv(scenario=exact, seed=3), ReferenceDeployerEnv(scenario=exact, seed=3)
     ours.reset(seed=3), ref.reset(seed=3)
     rng = np.random.default_rng(0)
     for _ in range(2):

@@ -32,6 +32,7 @@ class KMeansClusterer:
 
     def __init__(self, settings: Classifier):
         self.settings = settings
+        self.dtype = getattr(torch, settings.dtype)
 
     def reset(self, envs: list[int]) -> None:
         """Environments ``envs`` start new episodes (nothing is carried between steps)."""
@@ -40,7 +41,7 @@ class KMeansClusterer:
         s = self.settings
         return SoftDTWKMeans(
             n_clusters=n_clusters, gamma=s.gamma, max_iter=s.max_iter, n_init=s.n_init,
-            max_iter_barycenter=s.max_iter_barycenter, random_state=random_states,
+            max_iter_barycenter=s.max_iter_barycenter, random_state=random_states, dtype=self.dtype,
         ).fit_batch(series)  # fmt: skip
 
     def labels(
@@ -66,7 +67,7 @@ class IncrementalClusterer(KMeansClusterer):
     def labels(
         self, series: torch.Tensor, envs: list[int], n_clusters: int, random_states: list
     ) -> np.ndarray:
-        series = torch.as_tensor(series, dtype=torch.float64)
+        series = torch.as_tensor(series, dtype=torch.float64).detach()
         out = torch.empty(series.shape[:2], dtype=torch.long)
         warm = [
             g for g, e in enumerate(envs) if e in self.state and self.state[e][1].shape[1] <= series.shape[2]
@@ -109,7 +110,9 @@ class IncrementalClusterer(KMeansClusterer):
         failed = torch.zeros(len(X), dtype=torch.bool)
         active = torch.arange(len(X))
         for iteration in range(s.max_iter + 1):
-            assigned = cdist_soft_dtw(X[active], centers[active], s.gamma).argmin(-1)
+            assigned = cdist_soft_dtw(
+                X[active].to(self.dtype), centers[active].to(self.dtype), s.gamma
+            ).argmin(-1)
             counts = torch.nn.functional.one_hot(assigned, k).sum(1)
             empty = (counts == 0).any(1)
             failed[active[empty]] = True
@@ -122,6 +125,6 @@ class IncrementalClusterer(KMeansClusterer):
             weights = torch.nn.functional.one_hot(labels[active], k).transpose(1, 2).to(X.dtype)
             centers[active] = softdtw_barycenter(
                 X[active][:, None].expand(-1, k, -1, -1, -1), s.gamma, weights=weights, init=centers[active],
-                max_iter=s.max_iter_barycenter,
+                max_iter=s.max_iter_barycenter, dtype=self.dtype,
             )  # fmt: skip
         return labels, centers, failed.numpy()

@@ -77,7 +77,8 @@ class SoftDTWKMeans:
     ``max_iter`` (50), ``tol`` (1e-6), ``n_init`` (1), ``max_iter_barycenter`` (100),
     ``random_state`` (None, an int, a RandomState, or for ``fit_batch`` one of those per problem),
     ``init`` ("k-means++" or an array of initial centers (k, T, d), (P, k, T, d) for ``fit_batch``),
-    ``backend`` (soft-DTW backend, see ``vecsim.softdtw``).
+    ``backend`` (soft-DTW backend, see ``vecsim.softdtw``), ``dtype`` (the precision of the soft-DTW
+    evaluations: float64, tslearn's, or float32, about three times as fast).
 
     Fitted attributes after ``fit(X)`` with X (n, T, d): ``labels_`` (n,), ``cluster_centers_``
     (k, T, d), ``inertia_`` (float), ``n_iter_`` (int). After ``fit_batch(X)`` with X (P, N, T, d)
@@ -98,6 +99,7 @@ class SoftDTWKMeans:
         random_state=None,
         init="k-means++",
         backend: str = "auto",
+        dtype=torch.float64,
     ):
         self.n_clusters = n_clusters
         self.gamma = gamma
@@ -108,6 +110,7 @@ class SoftDTWKMeans:
         self.random_state = random_state
         self.init = init
         self.backend = backend
+        self.dtype = dtype
 
     # ------------------------------------------------------------------ public API
     def fit(self, X, y=None) -> SoftDTWKMeans:
@@ -164,9 +167,13 @@ class SoftDTWKMeans:
         return self.fit(X).labels_
 
     # ------------------------------------------------------------------ the algorithm
+    def _cdist(self, X: torch.Tensor, Y: torch.Tensor) -> torch.Tensor:
+        """Soft-DTW (P, n, m) of X (P, n, T, d) to Y (P, m, T', d), computed in ``dtype``, as float64."""
+        return cdist_soft_dtw(X.to(self.dtype), Y.to(self.dtype), self.gamma, backend=self.backend).double()
+
     def _assign(self, X: torch.Tensor, centers: torch.Tensor):
         """Labels (P, N) and soft-DTW to every center (P, N, k)."""
-        dists = cdist_soft_dtw(X, centers, self.gamma, backend=self.backend)
+        dists = self._cdist(X, centers)
         return dists.argmin(-1), dists
 
     def _kmeans_plusplus(self, X: torch.Tensor, states: list) -> torch.Tensor:
@@ -177,9 +184,7 @@ class SoftDTWKMeans:
         rows = torch.arange(n_problems)
         first = torch.tensor([rs.randint(n) for rs in states])
         chosen = [first]
-        closest = (
-            cdist_soft_dtw(X[rows, first][:, None], X, self.gamma, backend=self.backend)[:, 0] ** 2
-        ).numpy()
+        closest = (self._cdist(X[rows, first][:, None], X)[:, 0] ** 2).numpy()
         potential = closest.sum(1)
         for _ in range(1, k):
             candidates = np.empty((n_problems, trials), dtype=np.int64)
@@ -188,7 +193,7 @@ class SoftDTWKMeans:
                 ids = np.searchsorted(np.cumsum(closest[p], dtype=np.float64), draws)
                 candidates[p] = np.clip(ids, None, n - 1)
             cand = torch.as_tensor(candidates)
-            to_candidates = cdist_soft_dtw(X[rows[:, None], cand], X, self.gamma, backend=self.backend)
+            to_candidates = self._cdist(X[rows[:, None], cand], X)
             to_candidates = np.minimum(closest[:, None, :], to_candidates.numpy() ** 2)
             pots = to_candidates.sum(2)
             best = pots.argmin(1)
@@ -230,6 +235,7 @@ class SoftDTWKMeans:
                 init=centers[active],
                 max_iter=self.max_iter_barycenter,
                 backend=self.backend,
+                dtype=self.dtype,
             )
             iterations[active] = it + 1
             done = np.abs(old[active] - inertia[active]) < self.tol

@@ -159,7 +159,8 @@ class DeployerCore:
         # wheel at stall power for a slot (J)
         self.thruster_norm = manifest.n_thrusters * sim.slot_duration
         self.wheel_norm = manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
-        self.simulator = BatchedSimulator() if simulator is None else simulator
+        # the fused (compiled) step on the CPU; on CUDA the eager step, as torch.compile there needs triton
+        self.simulator = BatchedSimulator(fused=self.device.type == "cpu") if simulator is None else simulator
         if clusterer is None:
             clusterer = (IncrementalClusterer if clf.mode == "incremental" else KMeansClusterer)(clf)
         self.clusterer = clusterer
@@ -248,7 +249,7 @@ class DeployerCore:
     # ------------------------------------------------------------------ one slot
     def step(self, action: torch.Tensor) -> StepResult:
         """Apply ``action`` (E, A) for one slot in every environment (clipped to the bounds)."""
-        action = torch.as_tensor(action, dtype=torch.float64, device=self.device)
+        action = torch.as_tensor(action, dtype=torch.float64, device=self.device).detach()
         if action.shape != (self.num_envs, self.layout.size):
             raise ValueError(
                 f"action must have shape ({self.num_envs}, {self.layout.size}), got {tuple(action.shape)}"
@@ -284,7 +285,7 @@ class DeployerCore:
         """Simulate one slot of ``action`` (E, A) (clipped), append the gyro response, count the
         slot; no clustering. Returns the true rates at the gyro samples (E, C, R, n, 3), thruster
         on-time (E, C, R, N) s and wheel energy (E, C, R, M) J."""
-        action = torch.as_tensor(action, dtype=torch.float64, device=self.device)
+        action = torch.as_tensor(action, dtype=torch.float64, device=self.device).detach()
         action = torch.maximum(torch.minimum(action, self.high), self.low)
         self.state, omega, on_time, energy = self.simulator.run_slot(
             self.plant, self.state, action, self.slot_steps, self.gyro_every

@@ -46,12 +46,14 @@ class Episode:
 @dataclass(frozen=True)
 class Classifier:
     """Soft-DTW k-means on the response so far: ``gamma``; ``mode`` "exact" (from scratch every
-    step) or "incremental" (warm-started from the last step, ``vecsim.clusterers``); rates
+    step) or "incremental" (warm-started from the last step, ``vecsim.clusterers``); ``dtype`` of
+    its soft-DTW evaluations, "float64" or "float32"; rates
     averaged over each period of ``sample_hz`` and multiplied by ``rate_scale``; ``realisations``
     noisy spacecraft per configuration; k-means ``max_iter``, ``n_init``, ``max_iter_barycenter``."""
 
     gamma: float = 1.0
-    mode: str = "exact"
+    mode: str = "incremental"
+    dtype: str = "float32"
     sample_hz: float = 1.0
     rate_scale: float = 1000.0
     realisations: int = 10
@@ -74,6 +76,7 @@ class Scenario:
 SECTIONS = {"reward": Reward, "episode": Episode, "classifier": Classifier}
 LABELLINGS = ("gym", "paper")
 MODES = ("exact", "incremental")
+DTYPES = ("float64", "float32")  # the precision of the reward's soft-DTW
 
 
 _KINDS = {"float": float, "int": int, "str": str, "tuple": tuple}
@@ -132,6 +135,8 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     c = parts["classifier"]
     if c.mode not in MODES:
         raise ScenarioError(f"{source}: classifier.mode must be one of {MODES}, got {c.mode!r}")
+    if c.dtype not in DTYPES:
+        raise ScenarioError(f"{source}: classifier.dtype must be one of {DTYPES}, got {c.dtype!r}")
     for key in ("gamma", "sample_hz", "rate_scale"):
         if not getattr(c, key) > 0:
             raise ScenarioError(f"{source}: classifier.{key} must be > 0, got {getattr(c, key)!r}")

@@ -11,12 +11,14 @@ reference deployer with every actuator active (thrusters, wheels and magnetorque
 at the manifest's step (0.1 s), gyro sampled every step.
 
 ``env``: environment steps per second of ``DeployerEnv`` (TorchRL, batched) at several numbers of
-environments, with the exact and the incremental clusterer (``--modes``), on ``--manifest``, and of
-the paper-style reference environment (``eval.bench.reference_env``: numpy one
-spacecraft at a time, tslearn k-means every step), on the default scenario, uniform random
-actions from a fixed seed, ``--steps`` steps each (10 = one full episode, so every series length
-of an episode is clustered), finished environments reset as a collector would. The time is split
-into simulation, clustering and the rest.
+environments, on ``--manifest``, in two modes (``--modes``): ``exact`` (exact k-means in float64 and
+the eager simulator step: the tslearn-equal path) and ``incremental`` (the shipped default:
+incremental k-means in float32 and the fused step); and of the paper-style reference environment
+(``eval.bench.reference_env``: numpy one spacecraft at a time, tslearn k-means every step), on the
+default scenario, uniform random actions from a fixed seed, ``--steps`` steps each (10 = one full
+episode, so every series length of an episode is clustered), finished environments reset as a
+collector would. The time is split into simulation, clustering and the rest; the first step, which
+compiles the fused step where inductor's cache does not hold it yet, is timed on its own.
 
 ``train``: training frames per second, and the wall time until the deterministic policy's sequence
 first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environments, open loop),
@@ -194,21 +196,30 @@ def _random_actions(low: torch.Tensor, high: torch.Tensor, shape: tuple, seed: i
 
 
 def bench_deployer_env(num_envs: int, steps: int, scenario: str, manifest: str, mode: str, seed: int) -> dict:
-    """Environment steps per second of ``DeployerEnv`` with ``num_envs`` environments and the
-    clusterer of ``mode`` ("exact" or "incremental")."""
+    """Environment steps per second of ``DeployerEnv`` with ``num_envs`` environments: ``mode``
+    "exact" is the tslearn-equal path (exact k-means in float64, the eager simulator step),
+    "incremental" the shipped default (incremental k-means in float32, the fused step). The first
+    step, which compiles the fused step where it is not cached yet, is timed on its own."""
 
     from vecsim.env import DeployerEnv
 
     scenario = load_scenario(scenario)
-    settings = dataclasses.replace(scenario.classifier, mode=mode)
+    exact = mode == "exact"
+    settings = dataclasses.replace(scenario.classifier, mode=mode, dtype="float64" if exact else "float32")
     scenario = dataclasses.replace(scenario, classifier=settings)
-    clusterer = (IncrementalClusterer if mode == "incremental" else KMeansClusterer)(settings)
-    simulator, clusterer = Timed(BatchedSimulator(), "run_slot"), Timed(clusterer, "labels")
+    clusterer = (KMeansClusterer if exact else IncrementalClusterer)(settings)
+    simulator, clusterer = Timed(BatchedSimulator(fused=not exact), "run_slot"), Timed(clusterer, "labels")
     env = DeployerEnv(
         num_envs=num_envs, manifest=manifest, scenario=scenario, seed=seed, simulator=simulator,
         clusterer=clusterer,
     )  # fmt: skip
     actions = _random_actions(env.core.low, env.core.high, (steps, num_envs), seed).float()
+    start = time.perf_counter()
+    env.reset()
+    env.step(env.reset().set("action", actions[0]))
+    first = time.perf_counter() - start
+    simulator.seconds = clusterer.seconds = 0.0
+    env.set_seed(seed)
     td = env.reset()
     start = time.perf_counter()
     for k in range(steps):
@@ -217,6 +228,7 @@ def bench_deployer_env(num_envs: int, steps: int, scenario: str, manifest: str, 
     wall = time.perf_counter() - start
     return {
         "mode": mode,
+        "first_step_s": first,
         **_row(f"DeployerEnv x{num_envs} {mode}", num_envs * steps, wall, simulator, clusterer),
     }
 
@@ -278,12 +290,16 @@ def print_env(result: dict) -> None:
         f"env benchmark: {result['manifest']}, scenario {result['scenario']}, {result['steps']} steps "
         f"per run (one episode), random actions, torch threads {result['torch_threads']}"
     )
-    print(f"{'environment':<32} {'steps/s':>9} {'x ref':>7} {'sim':>6} {'cluster':>8} {'other':>6}")
+    print(
+        f"{'environment':<32} {'steps/s':>9} {'x ref':>7} {'sim':>6} {'cluster':>8} {'other':>6} "
+        f"{'first step s':>13}"
+    )
     for row in result["rows"]:
         ratio = f"{row['x_reference']:.1f}" if "x_reference" in row else "1.0"
+        first = f"{row['first_step_s']:.1f}" if "first_step_s" in row else "-"
         print(
             f"{row['env']:<32} {row['steps_per_s']:>9.2f} {ratio:>7} {row['simulation_frac']:>6.0%} "
-            f"{row['clustering_frac']:>8.0%} {row['other_frac']:>6.0%}"
+            f"{row['clustering_frac']:>8.0%} {row['other_frac']:>6.0%} {first:>13}"
         )
 
 

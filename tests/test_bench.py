@@ -19,3 +19,10 @@ def test_bench_sim_reports_torch_and_numpy_rates(capsys):
     for row in result["rows"]:
         assert row["torch_sc_s_per_s"] > 0
         assert abs(row["speedup_vs_numpy"] - row["torch_sc_s_per_s"] / result["numpy_sc_s_per_s"]) < 1e-9
+
+
+def test_bench_update_times_each_manifest(capsys):
+    assert main(["update", "--manifests", "deployer", "--n-steps", "4", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["rows"]
+    assert row["manifest"] == "deployer" and row["frames_per_update"] == 64 and len(row["update_s"]) == 1
+    assert row["frames_per_s"] > 0 and 0.0 <= row["final_f1"] <= 1.0

@@ -4,6 +4,7 @@
     python -m eval.bench env [--json] [--threads 2] [--num-envs 1,16,64,256] [--steps 10]
                              [--manifest deployer] [--modes exact,incremental]
     python -m eval.bench train [--json] [--budget-s 600] [--n-steps 20]
+    python -m eval.bench update [--json] [--manifests deployer,deployer6] [--updates 1]
 
 ``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes,
 and of the plain per-spacecraft numpy RK4 loop of the same model (``eval.bench.numpy_sim``), on the
@@ -19,6 +20,9 @@ default scenario, uniform random actions from a fixed seed, ``--steps`` steps ea
 episode, so every series length of an episode is clustered), finished environments reset as a
 collector would. The time is split into simulation, clustering and the rest; the first step, which
 compiles the fused step where inductor's cache does not hold it yet, is timed on its own.
+
+``update``: the wall time of one Table 1 update (2048 steps x 16 environments = 32,768 frames,
+collection and PPO update together) of ``python -m agents.train`` on each manifest.
 
 ``train``: training frames per second, and the wall time until the deterministic policy's sequence
 first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environments, open loop),
@@ -404,6 +408,59 @@ def print_train(result: dict) -> None:
         )
 
 
+def bench_update(args) -> dict:
+    """Wall time of Table 1 updates (n_steps 2048 per environment, 16 environments: 32,768 frames
+    each) of our trainer on each manifest, split into collecting the rollout and the PPO update."""
+    import tempfile
+    from pathlib import Path
+
+    from agents.config import make_run_config
+    from agents.trainer import train
+
+    rows = []
+    for manifest in args.manifests:
+        config = make_run_config(
+            scenario=args.scenario, manifest=manifest, num_envs=16, seed=args.seed, n_steps=args.n_steps,
+            total_frames=16 * args.n_steps * args.updates,
+        )  # fmt: skip
+        marks = [time.perf_counter()]
+
+        def on_update(update, frames, net, marks=marks):
+            marks.append(time.perf_counter())
+            return False
+
+        with tempfile.TemporaryDirectory() as out:
+            summary = train(config, Path(out), progress=False, on_update=on_update)
+        walls = [b - a for a, b in zip(marks, marks[1:])]
+        rows.append({"manifest": load_manifest(manifest).name, "frames_per_update": config.frames_per_update,
+                     "update_s": walls, "mean_update_s": sum(walls) / len(walls),
+                     "frames_per_s": config.frames_per_update * len(walls) / sum(walls),
+                     "final_f1": summary["f1"], "slots": summary["slots"]})  # fmt: skip
+    return {"benchmark": "update", "scenario": args.scenario, "torch_threads": torch.get_num_threads(),
+            "rows": rows}  # fmt: skip
+
+
+def print_update(result: dict) -> None:
+    print(
+        f"update benchmark: Table 1 updates of {result['rows'][0]['frames_per_update']:,} frames "
+        f"(16 environments), scenario "
+        f"{result['scenario']}, torch threads {result['torch_threads']}"
+    )
+    print(f"{'manifest':<12} {'updates':>8} {'s per update':>13} {'frames/s':>9}")
+    for row in result["rows"]:
+        print(
+            f"{row['manifest']:<12} {len(row['update_s']):>8} {row['mean_update_s']:>13.0f} "
+            f"{row['frames_per_s']:>9.1f}"
+        )
+
+
+def _names(text: str) -> list[str]:
+    names = [n for n in text.split(",") if n]
+    if not names:
+        raise argparse.ArgumentTypeError(f"must name at least one manifest, got {text!r}")
+    return names
+
+
 def _modes(text: str) -> list[str]:
     modes = [m for m in text.split(",") if m]
     if not modes or set(modes) - set(MODES):
@@ -426,6 +483,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=positive_int, default=3, help="runs per measurement; the best is kept")
     p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--device", type=device, default="cpu", help="torch device (default cpu)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p = sub.add_parser("update", help="wall time of a Table 1 update on each manifest")
+    p.add_argument(
+        "--manifests", type=_names, default=["deployer", "deployer6"],
+        help="comma-separated manifests (default deployer,deployer6)",
+    )  # fmt: skip
+    p.add_argument("--updates", type=bounded_int(100), default=1, help="updates per manifest (default 1)")
+    p.add_argument(
+        "--n-steps",
+        type=bounded_int(2048),
+        default=2048,
+        help="steps per environment per update (default 2048)",
+    )
+    p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the runs")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("train", help="time to an F1 = 1 sequence: ours against SB3 on the reference env")
     p.add_argument(
@@ -463,9 +536,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
     torch.set_num_threads(args.threads)
-    run, show = {"sim": (sim, print_sim), "env": (env, print_env), "train": (bench_train, print_train)}[
-        args.benchmark
-    ]
+    run, show = {"sim": (sim, print_sim), "env": (env, print_env), "train": (bench_train, print_train),
+                 "update": (bench_update, print_update)}[args.benchmark]  # fmt: skip
     try:
         result = run(args)
     except (ManifestError, ScenarioError, ValueError) as err:

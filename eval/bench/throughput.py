@@ -417,6 +417,7 @@ def bench_update(args) -> dict:
     from agents.config import make_run_config
     from agents.trainer import train
 
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # importing torchrl's parts resets it
     rows = []
     for manifest in args.manifests:
         config = make_run_config(

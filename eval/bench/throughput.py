@@ -6,7 +6,8 @@
     python -m eval.bench train [--json] [--budget-s 600] [--n-steps 20]
     python -m eval.bench update [--json] [--manifests deployer,deployer6] [--updates 1]
 
-``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes,
+``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes
+(the eager step and, on the CPU, the fused one),
 and of the plain per-spacecraft numpy RK4 loop of the same model (``eval.bench.numpy_sim``), on the
 reference deployer with every actuator active (thrusters, wheels and magnetorquers), float64,
 at the manifest's step (0.1 s), gyro sampled every step.
@@ -80,8 +81,11 @@ def _best_of(repeats: int, fn) -> float:
     return min(times)
 
 
-def bench_torch_sim(manifest, batch: int, steps: int, device: str, repeats: int) -> float:
-    """Spacecraft-seconds per wall-second of ``vecsim`` for ``batch`` spacecraft."""
+def bench_torch_sim(
+    manifest, batch: int, steps: int, device: str, repeats: int, fused: bool = False
+) -> float:
+    """Spacecraft-seconds per wall-second of ``vecsim`` for ``batch`` spacecraft (the eager or the
+    fused step; the warm-up run compiles the fused one)."""
     g = torch.Generator().manual_seed(0)
     realisation = draw_realisation(manifest, (batch,), g, device=device)
     configs = manifest.configurations
@@ -93,7 +97,7 @@ def bench_torch_sim(manifest, batch: int, steps: int, device: str, repeats: int)
     state = initial_state(plant, realisation.omega0)
 
     def run():
-        run_slot(plant, state, action, steps, 1)
+        run_slot(plant, state, action, steps, 1, fused=fused)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
 
@@ -141,7 +145,11 @@ def sim(args) -> dict:
     rows = []
     for batch in args.batches:
         rate = bench_torch_sim(manifest, batch, steps, args.device, args.repeats)
-        rows.append({"batch": batch, "torch_sc_s_per_s": rate, "speedup_vs_numpy": rate / numpy_rate})
+        row = {"batch": batch, "torch_sc_s_per_s": rate, "speedup_vs_numpy": rate / numpy_rate}
+        if args.device == "cpu":  # the fused step is the CPU's (vecsim.core)
+            fused = bench_torch_sim(manifest, batch, steps, args.device, args.repeats, fused=True)
+            row.update(fused_sc_s_per_s=fused, fused_speedup_vs_numpy=fused / numpy_rate)
+        rows.append(row)
     return {
         "benchmark": "sim",
         "manifest": manifest.name,
@@ -168,9 +176,14 @@ def print_sim(result: dict) -> None:
         f"numpy per-spacecraft loop: {result['numpy_sc_s_per_s']:,.0f} spacecraft-s/s "
         f"(measured over {result['numpy_batch']} spacecraft; a loop, so independent of batch)"
     )
-    print(f"{'batch':>6} {'torch sc-s/s':>14} {'x numpy':>9}")
+    print(f"{'batch':>6} {'torch sc-s/s':>14} {'x numpy':>9} {'fused sc-s/s':>14} {'x numpy':>9}")
     for row in result["rows"]:
-        print(f"{row['batch']:>6} {row['torch_sc_s_per_s']:>14,.0f} {row['speedup_vs_numpy']:>9.1f}")
+        fused = (
+            f"{row['fused_sc_s_per_s']:>14,.0f} {row['fused_speedup_vs_numpy']:>9.1f}"
+            if "fused_sc_s_per_s" in row
+            else f"{'-':>14} {'-':>9}"
+        )
+        print(f"{row['batch']:>6} {row['torch_sc_s_per_s']:>14,.0f} {row['speedup_vs_numpy']:>9.1f} {fused}")
 
 
 class Timed:

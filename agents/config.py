@@ -130,6 +130,7 @@ class RunConfig:
     ppo: PPOConfig
     labelling: str
     n_steps_convention: str = "per environment (SB3)"
+    threads: int = 1  # torch threads of each process that steps environments
 
     @property
     def frames_per_update(self) -> int:
@@ -159,6 +160,7 @@ def make_run_config(
     num_collectors: int = 1,
     checkpoint_every: int = 1,
     eval_envs: int = 8,
+    threads: int = 1,
     **ppo,
 ) -> RunConfig:
     """A checked RunConfig: the scenario's [ppo] (and total_frames) overridden by ``ppo`` values
@@ -173,10 +175,12 @@ def make_run_config(
                 f"{scenario.source}: ppo.total_frames must be an integer >= 1, got {total_frames!r}"
             )
     counts = {"num-envs": num_envs, "total-frames": total_frames, "checkpoint-every": checkpoint_every,
-              "num-collectors": num_collectors, "eval-envs": eval_envs}  # fmt: skip
+              "num-collectors": num_collectors, "eval-envs": eval_envs, "threads": threads}  # fmt: skip
     for key, value in counts.items():
         if value < 1:
             raise ValueError(f"--{key} must be >= 1, got {value!r}")
+    if threads > 1024:
+        raise ValueError(f"--threads must be <= 1024, got {threads!r}")
     if num_envs % num_collectors:
         raise ValueError(f"--num-envs {num_envs} must split evenly over --num-collectors {num_collectors}")
     rollout = config.n_steps * num_envs
@@ -190,5 +194,5 @@ def make_run_config(
     return RunConfig(
         scenario=scenario.source, manifest=manifest.source, num_envs=num_envs, total_frames=total_frames,
         seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,
-        eval_envs=eval_envs, ppo=config, labelling=scenario.episode.labelling,
+        eval_envs=eval_envs, ppo=config, labelling=scenario.episode.labelling, threads=threads,
     )  # fmt: skip

@@ -85,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
         "collectors are the path (docs/TRAINING.md)",
     )  # fmt: skip
     parser.add_argument(
+        "--threads", type=int, default=default["threads"],
+        help="torch threads of each process that steps environments (default %(default)s: at 16 "
+        "environments one thread steps faster than two, docs/BENCHMARKS.md; use --num-collectors "
+        "for more cores). Other counts round some sums otherwise: the numbers move in their last digits",
+    )  # fmt: skip
+    parser.add_argument(
         "--eval-envs",
         type=int,
         default=default["eval_envs"],
@@ -108,7 +114,7 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         scenario=args.scenario, manifest=args.manifest, num_envs=args.num_envs,
         total_frames=args.total_frames,
         seed=args.seed, device=args.device, num_collectors=args.num_collectors,
-        checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs,
+        checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs, threads=args.threads,
         **{f.name: getattr(args, f.name) for f in FLAGS},
     )  # fmt: skip
 

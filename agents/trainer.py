@@ -22,6 +22,7 @@ interrupted (with collector workers, see ``agents.collectors``).
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 
@@ -29,7 +30,7 @@ import torch
 from tqdm import tqdm
 
 from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
-from agents.collectors import make_collector
+from agents.collectors import make_collector, seed_rollout
 from agents.config import RunConfig
 from agents.evaluate import deterministic_sequence, policy_net
 from agents.figures import plot_actuators, plot_reward
@@ -69,6 +70,17 @@ class TrainingInterrupted(KeyboardInterrupt):
         )
 
 
+@contextlib.contextmanager
+def torch_threads(count: int):
+    """Run the block with ``count`` torch threads, then restore the caller's number."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def train(
     config: RunConfig,
     out: Path,
@@ -77,9 +89,15 @@ def train(
     stop_after: int | None = None,
     on_update=None,
 ) -> dict:
-    """Run (or resume) the training described by ``config``; ``stop_after`` ends the run after
-    that many updates in all (to test resuming); ``on_update(update, frames, actor_net)`` is called
-    after every update and ends training when it returns True (benchmarks). Returns the summary."""
+    """Run (or resume) the training described by ``config`` on ``config.threads`` torch threads;
+    ``stop_after`` ends the run after that many updates in all (to test resuming);
+    ``on_update(update, frames, actor_net)`` is called after every update and ends training when
+    it returns True (benchmarks). Returns the summary."""
+    with torch_threads(config.threads):
+        return _train(config, out, resume, progress, stop_after, on_update)
+
+
+def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_after, on_update) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     ppo = config.ppo
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
@@ -116,7 +134,7 @@ def train(
     if stop_after is not None:
         remaining = min(remaining, stop_after - update)
     if remaining > 0:
-        collector = make_collector(config, env, actor, remaining * frames_per_batch, update)
+        collector = make_collector(config, env, actor, remaining * frames_per_batch)
         # restore the random streams after the collector's own first reset
         if state is not None:
             try:
@@ -126,15 +144,18 @@ def train(
                 raise CheckpointError(
                     f"{out / 'checkpoint.pt'}: damaged random streams ({str(err)[:200]})"
                 ) from None
+        if not local:
+            seed_rollout(collector, config, update)
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
         try:
             for batch in collector:
                 stats = episode_stats(batch)
                 losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
+                update += 1
                 if not local:
                     collector.update_policy_weights_()
-                update += 1
+                    seed_rollout(collector, config, update)
                 frames += batch.numel()
                 row = {"update": update, "frames": frames, **stats, **losses}
                 rows.append(row)

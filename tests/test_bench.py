@@ -22,7 +22,8 @@ def test_bench_sim_reports_torch_and_numpy_rates(capsys):
 
 
 def test_bench_update_times_each_manifest(capsys):
-    assert main(["update", "--manifests", "deployer", "--n-steps", "4", "--json"]) == 0
+    assert main(["update", "--manifests", "deployer", "--collectors", "1", "--n-steps", "4", "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)["rows"]
     assert row["manifest"] == "deployer" and row["frames_per_update"] == 64 and len(row["update_s"]) == 1
+    assert row["collectors"] == 1
     assert row["frames_per_s"] > 0 and 0.0 <= row["final_f1"] <= 1.0

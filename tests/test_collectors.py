@@ -48,7 +48,7 @@ def test_environments_must_split_evenly(capsys):
 def test_workers_collect_with_the_weights_of_the_last_update(tmp_path):
     config = resolve_config(build_parser().parse_args(tiny(tmp_path)))
     actor = make_actor(1, DeployerEnv(1).action_spec.shape[-1], config.ppo)
-    collector = make_collector(config, DeployerEnv(1), actor, 32, update=0)
+    collector = make_collector(config, DeployerEnv(1), actor, 32)
     try:
         batches = iter(collector)
         first = next(batches)
@@ -76,6 +76,5 @@ def test_two_collectors_train_reproducibly_and_resume(tmp_path):
     assert train(config, tmp_path / "c", progress=False, stop_after=1)["update"] == 1
     resumed = train(config, tmp_path / "c", resume=True, progress=False)
     assert resumed["finished"] and resumed["update"] == 3
-    resumed_rows = read_metrics(tmp_path / "c" / "metrics.csv")
-    np.testing.assert_equal(resumed_rows[0], rows[0])  # the update before the kill is the same run
-    assert [r["update"] for r in resumed_rows] == [1, 2, 3]
+    # every rollout is seeded from (seed, update): the resumed run is the uninterrupted one
+    np.testing.assert_equal(read_metrics(tmp_path / "c" / "metrics.csv"), rows)

@@ -4,7 +4,8 @@
     python -m eval.bench env [--json] [--threads 2] [--num-envs 1,16,64,256] [--steps 10]
                              [--manifest deployer] [--modes exact,incremental]
     python -m eval.bench train [--json] [--budget-s 600] [--n-steps 20]
-    python -m eval.bench update [--json] [--manifests deployer,deployer6] [--updates 1]
+    python -m eval.bench update [--json] [--manifests deployer,deployer6] [--collectors 1,2]
+                                [--updates 1] [--threads 1]
 
 ``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes
 (the eager step and, on the CPU, the fused one),
@@ -22,8 +23,11 @@ episode, so every series length of an episode is clustered), finished environmen
 collector would. The time is split into simulation, clustering and the rest; the first step, which
 compiles the fused step where inductor's cache does not hold it yet, is timed on its own.
 
-``update``: the wall time of one Table 1 update (2048 steps x 16 environments = 32,768 frames,
-collection and PPO update together) of ``python -m agents.train`` on each manifest.
+``update``: the wall time of Table 1 updates (2048 steps x 16 environments = 32,768 frames,
+collection and PPO update together) of ``python -m agents.train`` on each manifest, with the
+environments in this process and split over collector worker processes (``--collectors``), each
+process on ``--threads`` torch threads. The first update is timed from the start of the run, so
+it includes building the environments, starting the workers and compiling the fused step.
 
 ``train``: training frames per second, and the wall time until the deterministic policy's sequence
 first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environments, open loop),
@@ -423,7 +427,7 @@ def print_train(result: dict) -> None:
 
 def bench_update(args) -> dict:
     """Wall time of Table 1 updates (n_steps 2048 per environment, 16 environments: 32,768 frames
-    each) of our trainer on each manifest, split into collecting the rollout and the PPO update."""
+    each) of our trainer on each manifest and number of collector processes."""
     import tempfile
     from pathlib import Path
 
@@ -433,38 +437,41 @@ def bench_update(args) -> dict:
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # importing torchrl's parts resets it
     rows = []
     for manifest in args.manifests:
-        config = make_run_config(
-            scenario=args.scenario, manifest=manifest, num_envs=16, seed=args.seed, n_steps=args.n_steps,
-            total_frames=16 * args.n_steps * args.updates,
-        )  # fmt: skip
-        marks = [time.perf_counter()]
+        for collectors in args.collectors:
+            config = make_run_config(
+                scenario=args.scenario, manifest=manifest, num_envs=16, seed=args.seed,
+                n_steps=args.n_steps, total_frames=16 * args.n_steps * args.updates,
+                num_collectors=collectors, threads=args.threads,
+            )  # fmt: skip
+            marks = [time.perf_counter()]
 
-        def on_update(update, frames, net, marks=marks):
-            marks.append(time.perf_counter())
-            return False
+            def on_update(update, frames, net, marks=marks):
+                marks.append(time.perf_counter())
+                return False
 
-        with tempfile.TemporaryDirectory() as out:
-            summary = train(config, Path(out), progress=False, on_update=on_update)
-        walls = [b - a for a, b in zip(marks, marks[1:])]
-        rows.append({"manifest": load_manifest(manifest).name, "frames_per_update": config.frames_per_update,
-                     "update_s": walls, "mean_update_s": sum(walls) / len(walls),
-                     "frames_per_s": config.frames_per_update * len(walls) / sum(walls),
-                     "final_f1": summary["f1"], "slots": summary["slots"]})  # fmt: skip
-    return {"benchmark": "update", "scenario": args.scenario, "torch_threads": torch.get_num_threads(),
-            "rows": rows}  # fmt: skip
+            with tempfile.TemporaryDirectory() as out:
+                summary = train(config, Path(out), progress=False, on_update=on_update)
+            walls = [b - a for a, b in zip(marks, marks[1:])]
+            rows.append({"manifest": load_manifest(manifest).name, "collectors": collectors,
+                         "frames_per_update": config.frames_per_update, "update_s": walls,
+                         "mean_update_s": sum(walls) / len(walls),
+                         "frames_per_s": config.frames_per_update * len(walls) / sum(walls),
+                         "final_f1": summary["f1"], "slots": summary["slots"]})  # fmt: skip
+    return {"benchmark": "update", "scenario": args.scenario, "torch_threads": args.threads, "rows": rows}
 
 
 def print_update(result: dict) -> None:
     print(
         f"update benchmark: Table 1 updates of {result['rows'][0]['frames_per_update']:,} frames "
-        f"(16 environments), scenario "
-        f"{result['scenario']}, torch threads {result['torch_threads']}"
+        f"(16 environments), scenario {result['scenario']}, torch threads {result['torch_threads']} "
+        "per process; the first update counts from the start of the run"
     )
-    print(f"{'manifest':<12} {'updates':>8} {'s per update':>13} {'frames/s':>9}")
+    heads = f"{'collectors':>10} {'updates':>8} {'first s':>8} {'s per update':>13} {'frames/s':>9}"
+    print(f"{'manifest':<12} {heads}")
     for row in result["rows"]:
         print(
-            f"{row['manifest']:<12} {len(row['update_s']):>8} {row['mean_update_s']:>13.0f} "
-            f"{row['frames_per_s']:>9.1f}"
+            f"{row['manifest']:<12} {row['collectors']:>10} {len(row['update_s']):>8} "
+            f"{row['update_s'][0]:>8.0f} {row['mean_update_s']:>13.0f} {row['frames_per_s']:>9.1f}"
         )
 
 
@@ -503,7 +510,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--manifests", type=_names, default=["deployer", "deployer6"],
         help="comma-separated manifests (default deployer,deployer6)",
     )  # fmt: skip
-    p.add_argument("--updates", type=bounded_int(100), default=1, help="updates per manifest (default 1)")
+    p.add_argument(
+        "--collectors", type=number_list(int), default=[1, 2],
+        help="numbers of collector processes, comma-separated (agents.train --num-collectors; default 1,2)",
+    )  # fmt: skip
+    p.add_argument("--updates", type=bounded_int(100), default=1, help="updates per row (default 1)")
     p.add_argument(
         "--n-steps",
         type=bounded_int(2048),
@@ -512,7 +523,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the runs")
-    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument(
+        "--threads", type=positive_int, default=1,
+        help="torch threads of each process (agents.train --threads; default 1)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("train", help="time to an F1 = 1 sequence: ours against SB3 on the reference env")
     p.add_argument(

@@ -17,7 +17,7 @@ import torch
 
 from agents.config import RunConfig
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: the bounded log-std and the per-update evaluation
 
 
 class CheckpointError(RuntimeError):
@@ -58,6 +58,11 @@ def load_checkpoint(path: Path, config: RunConfig) -> dict:
         raise CheckpointError(
             f"{path}: unreadable or truncated checkpoint ({type(err).__name__}: {err})"
         ) from None
+    if isinstance(state, dict) and state.get("format") in range(1, CHECKPOINT_FORMAT):
+        raise CheckpointError(
+            f"{path}: written by an earlier version of the trainer (format {state['format']}; this one "
+            f"reads {CHECKPOINT_FORMAT}): start a new run, or resume it with that version"
+        )
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(
             f"{path}: not a checkpoint of this trainer "

@@ -43,16 +43,21 @@ def seed_rollout(collector: Collector, config: RunConfig, update: int) -> None:
     collector.set_seed(rollout_seed(config.seed, update), static_seed=True)
 
 
-def worker_envs(manifest: str, scenario: str, num_envs: int, first_env: int, device: str) -> WorkerEnv:
-    """One collector worker's environments (seeded before each rollout by ``seed_rollout``)."""
-    return WorkerEnv(num_envs, manifest, scenario, seed=0, device=device, first_env=first_env)
+def worker_envs(
+    manifest: str, scenario: str, num_envs: int, first_env: int, device: str, step_counter: torch.Tensor
+) -> WorkerEnv:
+    """One collector worker's environments (seeded before each rollout by ``seed_rollout``); each
+    step adds to the shared ``step_counter``."""
+    return WorkerEnv(
+        num_envs, manifest, scenario, seed=0, device=device, first_env=first_env, step_counter=step_counter
+    )
 
 
 def make_collector(config: RunConfig, env: DeployerEnv, actor, total_frames: int) -> Collector:
     """TorchRL's collector of ``total_frames`` frames in rollouts of ``config.frames_per_update``:
     in this process over ``env`` for one collector, else synchronous worker processes, each over
-    its share of the environments (module docstring). Every rollout starts from freshly reset
-    environments."""
+    its share of the environments (module docstring), counting their steps into
+    ``env.step_counter``. Every rollout starts from freshly reset environments."""
     n = config.num_collectors
     common = dict(frames_per_batch=config.frames_per_update, total_frames=total_frames,
                   reset_at_each_iter=True, device=config.device)  # fmt: skip
@@ -60,7 +65,9 @@ def make_collector(config: RunConfig, env: DeployerEnv, actor, total_frames: int
         return Collector(env, actor, auto_register_policy_transforms=False, **common)
     per = config.num_envs // n
     makers = [
-        functools.partial(worker_envs, config.manifest, config.scenario, per, k * per, config.device)
+        functools.partial(
+            worker_envs, config.manifest, config.scenario, per, k * per, config.device, env.step_counter
+        )
         for k in range(n)
     ]
     # atomic: workers copy the weights when told (after each update), never a half-updated network

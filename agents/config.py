@@ -9,6 +9,7 @@ from it. ``RunConfig`` is a whole run: where, how many environments, how long, w
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import typing
 from dataclasses import dataclass, field, fields
@@ -62,6 +63,11 @@ class PPOConfig:
         0.0, "initial log-std of the Gaussian policy", "Stable-Baselines3 default", flag=False
     )
     adam_eps: float = _setting(1e-5, "Adam epsilon", "Stable-Baselines3 PPO", flag=False)
+    log_std_max: float | None = _setting(
+        0.7, "soft upper bound L on the policy's log-std, log sigma = L - softplus(L - theta); "
+        "none: unbounded, as SB3", "ours: sigma at most 2, the width of the wheel and rod range",
+        ("none, or > log_std_init and <= 5", lambda v: v is None or v <= 5.0),
+    )  # fmt: skip
 
 
 TYPES = typing.get_type_hints(PPOConfig)
@@ -78,8 +84,29 @@ def ppo_table() -> str:
     return "\n".join(lines)
 
 
+def number_or_none(text: str):
+    """An optional float flag's value: a number, or ``none`` (passed on as the string)."""
+    if text.strip().lower() == "none":
+        return "none"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number or none, got {text!r}") from None
+
+
+def flag_type(name: str):
+    """The argparse type of PPO field ``name``: its type, or ``number_or_none`` for an optional float."""
+    return number_or_none if TYPES[name] == float | None else TYPES[name]
+
+
 def _typed(name: str, value, where: str):
     kind = TYPES[name]
+    if kind == float | None:
+        if isinstance(value, str) and value.strip().lower() == "none":
+            return None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{where} must be a number or 'none', got {value!r}")
+        kind = float
     if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
         number = as_number(value)
         if number is None:
@@ -109,6 +136,11 @@ def ppo_config(scenario_ppo: dict, source: str, overrides: dict) -> PPOConfig:
         if not ok(value):
             origin = "--" + f.name.replace("_", "-") if overrides.get(f.name) is not None else f"ppo.{f.name}"
             raise ValueError(f"{origin} must be {text}, got {value!r}")
+    if config.log_std_max is not None and config.log_std_max <= config.log_std_init:
+        origin = "--log-std-max" if overrides.get("log_std_max") is not None else "ppo.log_std_max"
+        raise ValueError(
+            f"{origin} must be > log_std_init ({config.log_std_init:g}), got {config.log_std_max!r}"
+        )
     return config
 
 

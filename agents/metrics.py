@@ -2,7 +2,10 @@
 
 Columns: update, frames and episodes (integers); the mean return, final F1, success rate and
 length of the episodes that finished in the update's rollout; the mean thruster and wheel cost
-per step (paper Eq. 11's C_GT and C_RW); the mean PPO loss terms and the clip fraction.
+per step (paper Eq. 11's C_GT and C_RW); the mean PPO loss terms and the clip fraction; and the
+evaluation after the update (``agents.evaluate.evaluate_policy``): the deterministic sequence's
+mean return, F1, slots, thruster on-time (s) and wheel energy (J) on the fixed evaluation
+environments.
 """
 
 from __future__ import annotations
@@ -17,7 +20,8 @@ import torch
 METRICS = [
     "update", "frames", "episodes", "mean_episode_reward", "mean_final_f1", "success_rate",
     "mean_episode_slots", "mean_thruster_cost", "mean_wheel_cost", "loss_objective", "loss_critic",
-    "loss_entropy", "clip_fraction",
+    "loss_entropy", "clip_fraction", "eval_return", "eval_f1", "eval_slots", "eval_thruster_on_time_s",
+    "eval_wheel_energy_j",
 ]  # fmt: skip
 COUNTS = ("update", "frames", "episodes")  # the integer columns
 

@@ -3,8 +3,9 @@
 Every setting is in ``agents.config.PPOConfig``, with its source. The pieces:
 
 * actor: a tanh MLP of ``hidden`` layers -> action mean, a state-independent log-std (initial
-  ``log_std_init``), an ``IndependentNormal`` (not squashed: the environment clips, the buffer
-  keeps the unclipped sample, as SB3 does) in a ``ProbabilisticActor``;
+  ``log_std_init``, softly bounded above by ``log_std_max``: ``SoftBoundedScale``), an
+  ``IndependentNormal`` (not squashed: the environment clips, the buffer keeps the unclipped
+  sample, as SB3 does) in a ``ProbabilisticActor``;
 * critic: a separate tanh MLP of ``hidden`` layers -> value, in a ``ValueOperator``;
 * orthogonal initialisation as SB3's ``ortho_init``: gain sqrt(2) on hidden layers, 0.01 on the
   action head, 1 on the value head, zero biases;
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
+from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
@@ -49,11 +50,40 @@ def _mlp(n_in: int, n_out: int, hidden: tuple, out_gain: float) -> nn.Sequential
     return nn.Sequential(*layers, head)
 
 
+class SoftBoundedScale(nn.Module):
+    """loc (*, A) -> (loc, scale (*, A)): a state-independent Gaussian scale with a soft upper bound.
+
+    With ``log_std_max`` = L, log sigma = L - softplus(L - theta): near theta below L, at most L,
+    and its gradient never vanishes as a clamp's would. The actions are clipped to their box, so a
+    Gaussian much wider than the box only spreads the clipped actions over its two ends, and the
+    entropy bonus would otherwise widen it without limit at no cost to the surrogate. With
+    ``log_std_max`` None, sigma = exp(theta): SB3's parameterisation. theta starts where sigma is
+    exp(``log_std_init``).
+    """
+
+    def __init__(self, size: int, log_std_init: float, log_std_max: float | None):
+        super().__init__()
+        self.log_std_max = log_std_max
+        start = torch.full((size,), float(log_std_init))
+        if log_std_max is not None:  # the inverse of the bound at log_std_init
+            start = log_std_max - torch.log(torch.expm1(log_std_max - start))
+        self.theta = nn.Parameter(start)
+
+    def log_std(self) -> torch.Tensor:
+        """log sigma (A,)."""
+        if self.log_std_max is None:
+            return self.theta
+        return self.log_std_max - nn.functional.softplus(self.log_std_max - self.theta)
+
+    def forward(self, loc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return loc, self.log_std().exp().expand_as(loc)
+
+
 def make_actor(obs_dim: int, action_dim: int, config: PPOConfig) -> ProbabilisticActor:
     """observation (*, obs_dim) -> action (*, action_dim), sampled from a diagonal Gaussian."""
     net = nn.Sequential(
         _mlp(obs_dim, action_dim, config.hidden, out_gain=0.01),
-        AddStateIndependentNormalScale(action_dim, scale_mapping="exp", init_value=config.log_std_init),
+        SoftBoundedScale(action_dim, config.log_std_init, config.log_std_max),
     )
     module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(

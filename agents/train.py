@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from agents.checkpoint import CheckpointError
-from agents.config import FLAGS, TYPES, RunConfig, make_run_config
+from agents.config import FLAGS, RunConfig, flag_type, make_run_config
 from agents.trainer import RUN_FILES, TrainingInterrupted, train
 from vecsim.cli import UsageError, device, output_dir, seed_int, writable_dir
 from vecsim.manifest import ManifestError
@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-envs",
         type=int,
         default=default["eval_envs"],
-        help="environments that score the final sequence (default %(default)s)",
+        help="fixed environments that score the deterministic sequence after every update, which "
+        "chooses the best update (default %(default)s)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     table = parser.add_argument_group(
@@ -102,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     for f in FLAGS:
         table.add_argument(
-            "--" + f.name.replace("_", "-"), type=TYPES[f.name], default=None,
+            "--" + f.name.replace("_", "-"), type=flag_type(f.name), default=None,
             help=f"{f.metadata['help']} (default {f.default}: {f.metadata['source']})",
         )  # fmt: skip
     return parser
@@ -117,6 +118,21 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs, threads=args.threads,
         **{f.name: getattr(args, f.name) for f in FLAGS},
     )  # fmt: skip
+
+
+def rollout_note(config: RunConfig, origin: str) -> str | None:
+    """What the run does when ``total_frames`` is not a whole number of rollouts (it trains whole
+    rollouts, rounding up), or None."""
+    rollout, total = config.frames_per_update, config.total_frames
+    if total % rollout == 0:
+        return None
+    updates = -(-total // rollout)
+    less = "less than one rollout" if total < rollout else "not a whole number of rollouts"
+    return (
+        f"note: {origin} {total:,} is {less} ({config.ppo.n_steps} steps x {config.num_envs} "
+        f"environments = {rollout:,} frames): the run trains {updates} update{'s' * (updates > 1)}, "
+        f"{updates * rollout:,} frames"
+    )
 
 
 def prepare_out(out: Path, resume: bool, overwrite: bool) -> None:
@@ -146,6 +162,11 @@ def main(argv=None) -> int:
     try:
         config = resolve_config(args)
         prepare_out(args.out, args.resume, args.overwrite)
+        note = rollout_note(
+            config, "--total-frames" if args.total_frames is not None else "the scenario's ppo.total_frames"
+        )
+        if note:
+            print(note, file=sys.stderr)
         start = time.perf_counter()
         summary = train(config, args.out, resume=args.resume, progress=not args.no_progress)
     except TrainingInterrupted as stop:
@@ -156,9 +177,11 @@ def main(argv=None) -> int:
         return 2
     print(
         f"trained {summary['frames']} frames in {time.perf_counter() - start:.0f} s -> {args.out}\n"
-        f"best sequence: {summary['slots']} slots, F1 {summary['f1']:.3f} on {config.eval_envs} fresh "
-        f"environments, thruster on-time {summary['thruster_on_time_s']:.1f} s at full output, wheel "
-        f"energy {summary['wheel_energy_j']:.0f} J per spacecraft; classifier held-out accuracy "
+        f"best sequence (update {summary['best_update']} of {summary['update']}, evaluation return "
+        f"{summary['best_eval_return']:.3f}): {summary['slots']} slots, F1 {summary['f1']:.3f} on "
+        f"{config.eval_envs} fresh environments, thruster on-time {summary['thruster_on_time_s']:.1f} s "
+        f"at full output, wheel energy {summary['wheel_energy_j']:.0f} J per spacecraft; classifier "
+        f"held-out accuracy "
         f"{summary['held_out_accuracy']:.3f}"
     )
     return 0

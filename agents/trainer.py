@@ -6,12 +6,21 @@ describes and writes to ``out``:
     config.json         the run's configuration
     metrics.csv         one row per update (``agents.metrics``)
     tb/                 the same as TensorBoard scalars
-    checkpoint.pt       every ``checkpoint_every`` updates (``agents.checkpoint``)
-    best_sequence.json  the deterministic policy's actuation sequence (``agents.evaluate``)
-    classifier.pt       barycenters and open-set threshold of that sequence (``vecsim.calibration``)
+    checkpoint.pt       every ``checkpoint_every`` updates (``agents.checkpoint``): the last, to resume
+    best/checkpoint.pt  the networks of the best update so far (highest evaluation return)
+    best_sequence.json  the best update's deterministic actuation sequence (``agents.evaluate``),
+                        also in best/
+    classifier.pt       barycenters and open-set threshold of that sequence (``vecsim.calibration``),
+                        also in best/
     reward.png          mean episode reward against frames (``agents.figures``)
     actuators.png       actuator utilisation per slot of the sequence
     summary.json        what the command prints at the end
+
+Evaluation: after every update the deterministic policy's sequence is scored on ``eval_envs``
+fixed environments (seed + 1, re-seeded each time, so every update meets the same noise) by its
+Eq. 11 return (``agents.evaluate.evaluate_policy``), as Stable-Baselines3's ``EvalCallback``
+does; the run keeps the update of the highest return (the first, on a tie) and hands back its
+sequence, whatever the later updates do.
 
 Rollouts: every update collects ``n_steps`` steps from each of ``num_envs`` environments (SB3's
 per-environment convention), and every rollout starts from freshly reset environments (TorchRL's
@@ -24,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import threading
 from pathlib import Path
 
 import torch
@@ -32,7 +42,7 @@ from tqdm import tqdm
 from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
 from agents.collectors import make_collector, seed_rollout
 from agents.config import RunConfig
-from agents.evaluate import deterministic_sequence, policy_net
+from agents.evaluate import deterministic_sequence, evaluate_policy, policy_net
 from agents.figures import plot_actuators, plot_reward
 from agents.metrics import METRICS, episode_stats, read_metrics, tensorboard_writer, write_metrics
 from agents.ppo import (
@@ -52,7 +62,7 @@ from vecsim.scenario import load_scenario
 from vecsim.sequence import sequence_to_json
 
 RUN_FILES = (
-    "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp",
+    "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp", "best",
     "best_sequence.json", "classifier.pt", "reward.png", "actuators.png", "summary.json",
 )  # fmt: skip
 
@@ -68,6 +78,37 @@ class TrainingInterrupted(KeyboardInterrupt):
             if checkpointed
             else "no checkpoint was written yet"
         )
+
+
+class RolloutProgress:
+    """Moves the progress ``bar`` while a rollout is collected: every second a thread shows the
+    frames of the finished updates plus what ``counter`` (frames stepped since, shared with the
+    collector workers) holds."""
+
+    def __init__(self, bar: tqdm, counter: torch.Tensor, frames: int):
+        self.bar, self.counter, self.frames = bar, counter, frames
+        self.lock, self.stop = threading.Lock(), threading.Event()
+        counter.zero_()
+        self.thread = threading.Thread(target=self._follow, daemon=True)
+        self.thread.start()
+
+    def _follow(self) -> None:
+        while not self.stop.wait(1.0):
+            with self.lock:
+                self.bar.n = self.frames + int(self.counter)
+                self.bar.refresh()
+
+    def rollout_done(self, frames: int) -> None:
+        """An update ended at ``frames`` in all: the count starts again for the next rollout."""
+        with self.lock:
+            self.frames = frames
+            self.counter.zero_()
+            self.bar.n = frames
+            self.bar.refresh()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join()
 
 
 @contextlib.contextmanager
@@ -103,9 +144,11 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
     torch.manual_seed(config.seed)
     local = config.num_collectors == 1  # else the environments live in collector workers
-    env = DeployerEnv(  # with collector workers, only its specs are used here
-        config.num_envs if local else 1, manifest, scenario, seed=config.seed, device=config.device
-    )
+    counter = torch.zeros(1, dtype=torch.int64).share_memory_()  # frames stepped, for the progress bar
+    env = DeployerEnv(  # with collector workers, only its specs and counter are used here
+        config.num_envs if local else 1, manifest, scenario, seed=config.seed, device=config.device,
+        step_counter=counter,
+    )  # fmt: skip
     obs_dim, act_dim = 1, env.action_spec.shape[-1]
     actor, critic = make_actor(obs_dim, act_dim, ppo), make_critic(obs_dim, ppo)
     loss, advantage = make_loss(actor, critic, ppo), make_advantage(critic, ppo)
@@ -113,6 +156,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
     frames_per_batch = config.frames_per_update
     buffer = make_buffer(frames_per_batch, ppo)
     modules = {"actor": actor, "critic": critic, "optimizer": optimizer}
+    evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 1, device=config.device)
     update, frames, rows = 0, 0, []
     state = None
     if resume:  # refused (CheckpointError) before anything in out is written
@@ -148,6 +192,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
             seed_rollout(collector, config, update)
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
+        follower = RolloutProgress(bar, counter, frames)
         try:
             for batch in collector:
                 stats = episode_stats(batch)
@@ -157,13 +202,17 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                     collector.update_policy_weights_()
                     seed_rollout(collector, config, update)
                 frames += batch.numel()
-                row = {"update": update, "frames": frames, **stats, **losses}
+                scores = evaluate_policy(policy_net(actor), evaluator, config.seed + 1)
+                row = {"update": update, "frames": frames, **stats, **losses, **scores}
+                if best_update(rows + [row]) == update:
+                    (out / "best").mkdir(exist_ok=True)
+                    save_checkpoint(out / "best" / "checkpoint.pt", update, frames, modules, None, config)
                 rows.append(row)
                 write_metrics(out / "metrics.csv", rows)
                 if writer is not None:
                     for key in METRICS[2:]:
                         writer.add_scalar(key, row[key], frames)
-                bar.update(batch.numel())
+                follower.rollout_done(frames)
                 bar.set_postfix(
                     reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
                     fuel=f"{stats['mean_thruster_cost']:.3f}",
@@ -178,6 +227,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
         except KeyboardInterrupt:
             raise TrainingInterrupted(update, checkpointed) from None
         finally:
+            follower.close()
             bar.close()
             collector.shutdown()
             if writer is not None:
@@ -187,16 +237,33 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
     return finish(config, out, actor, rows)
 
 
+def best_update(rows: list[dict]) -> int:
+    """The update of the highest evaluation return (the first, on a tie)."""
+    return max(rows, key=lambda r: (r["eval_return"], -r["update"]))["update"]
+
+
 def finish(config: RunConfig, out: Path, actor, rows: list[dict]) -> dict:
-    """Best sequence, its score on fresh environments, its classifier, the figures, the summary."""
+    """The best update's sequence, its score on fresh environments, its classifier, the figures,
+    the summary."""
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
+    best = best_update(rows)
+    state = load_checkpoint(out / "best" / "checkpoint.pt", config)
+    try:
+        if state["update"] != best:
+            raise ValueError(f"it holds update {state['update']}, metrics.csv's best is {best}")
+        actor.load_state_dict(state["actor"])
+    except (KeyError, ValueError, RuntimeError) as err:
+        raise CheckpointError(
+            f"{out / 'best' / 'checkpoint.pt'}: cannot be used ({str(err)[:200]})"
+        ) from None
     evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 1)
     sequence, score = deterministic_sequence(policy_net(actor), evaluator)
-    (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
     classifier = calibrate_classifier(
         manifest, scenario, sequence, realisations=scenario.classifier.realisations
     )
-    classifier.save(out / "classifier.pt")
+    for folder in (out / "best", out):
+        (folder / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
+        classifier.save(folder / "classifier.pt")
     title = f"{out.name} ({scenario.name}, {manifest.name})"
     plot_reward(rows, out / "reward.png", title)
     plot_actuators(sequence, evaluator.layout, out / "actuators.png", title)
@@ -204,6 +271,8 @@ def finish(config: RunConfig, out: Path, actor, rows: list[dict]) -> dict:
         "finished": True,
         "update": len(rows),
         "frames": int(rows[-1]["frames"]) if rows else 0,
+        "best_update": best,
+        "best_eval_return": next(r["eval_return"] for r in rows if r["update"] == best),
         "slots": len(sequence),
         **score,
         "held_out_accuracy": classifier.calibration["held_out_accuracy"],

@@ -28,47 +28,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
+from agents.evaluate import score_sequences
 from eval.runs import RunError, load_run
 from vecsim.action import thruster_about
 from vecsim.cli import input_dir, positive_int, seed_int
 from vecsim.core import DeployerCore
 from vecsim.manifest import ManifestError, load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
-
-
-def score(core: DeployerCore, sequences: np.ndarray, evals: int) -> tuple[np.ndarray, list[dict], int]:
-    """Mean episode return (P,) of sequences (P, S, A) over ``evals`` environments each; per
-    sequence the mean end-of-episode F1, thruster on-time (s at full output) and wheel electrical
-    energy (J) per spacecraft; and the environment steps the episodes took."""
-    n = len(sequences)
-    if core.num_envs != n * evals:
-        raise ValueError(f"core has {core.num_envs} environments, {n} x {evals} needed")
-    core.reset()
-    returns, f1 = np.zeros(n * evals), np.zeros(n * evals)
-    on_time, energy = np.zeros(n * evals), np.zeros(n * evals)
-    live = np.ones(n * evals, dtype=bool)
-    steps = 0
-    owner = np.repeat(np.arange(n), evals)
-    for slot in range(core.max_slots):
-        r = core.step(torch.as_tensor(sequences[owner, slot]))
-        steps += int(live.sum())
-        returns[live] += r.reward.numpy()[live]
-        on_time[live] += r.thruster_cost.numpy()[live] * core.thruster_norm
-        energy[live] += r.wheel_cost.numpy()[live] * core.wheel_norm
-        ended = (r.terminated | r.truncated).numpy()
-        f1[live & ended] = r.f1.numpy()[live & ended]
-        live &= ~ended
-        core.reset(torch.as_tensor(ended))  # finished environments restart; their results no longer count
-        if not live.any():
-            break
-    per = lambda x: x.reshape(n, evals).mean(1)  # noqa: E731
-    details = [
-        {"f1": a, "thruster_on_time_s": b, "wheel_energy_j": c}
-        for a, b, c in zip(per(f1), per(on_time), per(energy))
-    ]
-    return per(returns), details, steps
 
 
 def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
@@ -90,7 +57,7 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
     best, used = (-np.inf, None, None), 0
     while used < args.budget_steps:
         cand = rng.uniform(low, high, size=(pop, slots, width))
-        ret, det, steps = score(core, cand, args.evals)
+        ret, det, steps = score_sequences(core, cand, args.evals)
         used += steps
         k = int(np.argmax(ret))
         if ret[k] > best[0]:
@@ -103,7 +70,7 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
     elite = max(2, pop // 5)
     while used < args.budget_steps:
         cand = np.clip(rng.normal(mean, std, size=(pop, slots, width)), low, high)
-        ret, det, steps = score(core, cand, args.evals)
+        ret, det, steps = score_sequences(core, cand, args.evals)
         used += steps
         order = np.argsort(ret)[::-1][:elite]
         mean, std = cand[order].mean(0), cand[order].std(0) + 1e-3
@@ -126,7 +93,7 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
         padded[: len(seq)] = seq
         fixed["PPO run"] = padded
     for method, sequence in fixed.items():
-        ret, det, steps = score(single, sequence[None], args.evals)
+        ret, det, steps = score_sequences(single, sequence[None], args.evals)
         report(method, ret[0], det[0], steps)
     return rows
 

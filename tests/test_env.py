@@ -67,8 +67,19 @@ def test_reward_is_equation_11_of_its_terms():
     assert r.thruster_cost[1] == 0.0 and 0.0 < r.wheel_cost[1] < 1.0
 
 
-def test_success_terminates_and_the_slot_limit_truncates():
-    c = core()
+def test_horizon_labelling_terminates_on_success_and_at_the_slot_limit():
+    c = core()  # the shipped scenarios' labelling
+    assert c.scenario.episode.labelling == "horizon"
+    r = c.step(torch.as_tensor(np.stack([PITCH, np.zeros(13)])))
+    assert r.success.tolist() == [True, False] and r.terminated.tolist() == [True, False]
+    c.reset(torch.tensor([True, False]))
+    for _ in range(c.max_slots - 1):
+        r = c.step(torch.zeros(2, 13))
+    assert r.terminated.tolist() == [False, True] and not r.truncated.any()
+
+
+def test_gym_labelling_success_terminates_and_the_slot_limit_truncates():
+    c = core(episode={"labelling": "gym"})
     r = c.step(torch.as_tensor(np.stack([PITCH, np.zeros(13)])))
     assert r.success.tolist() == [True, False] and r.f1[0] == 1.0  # one pitch slot identifies
     assert r.terminated.tolist() == [True, False] and not r.truncated.any()

@@ -16,7 +16,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.checkpoint import CHECKPOINT_FORMAT, CheckpointError, load_checkpoint
 from agents.config import PPOConfig
 from agents.metrics import read_metrics
 from agents.ppo import (
@@ -86,6 +86,71 @@ def test_gae_and_returns_equal_sb3_including_truncation():
     sb3.compute_returns_and_advantage(last_values=next_values[:, -1], dones=done[:, -1].numpy())
     np.testing.assert_allclose(td["advantage"][..., 0].numpy(), sb3.advantages.T, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(td["value_target"][..., 0].numpy(), sb3.returns.T, rtol=1e-5, atol=1e-6)
+
+
+def one_episode(labelling: str, steps=4, seed=0):
+    """A single episode of ``steps`` slots that reaches the slot limit, labelled as ``labelling``
+    labels it there (DeployerCore: horizon terminates, gym truncates)."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.arange(steps, dtype=torch.float32)[None, :, None]
+    last = torch.zeros(1, steps, 1, dtype=torch.bool)
+    last[0, -1] = True
+    no = torch.zeros_like(last)
+    terminated, truncated = (last, no) if labelling == "horizon" else (no, last)
+    return TensorDict(
+        {"observation": obs, "next": {"observation": obs + 1, "reward": torch.randn(1, steps, 1, generator=g),
+                                      "done": last, "terminated": terminated, "truncated": truncated}},
+        batch_size=[1, steps],
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("labelling", ["horizon", "gym"])
+def test_value_target_at_the_slot_limit_bootstraps_only_when_truncated(labelling):
+    torch.manual_seed(0)
+    critic = make_critic(1, CFG)
+    td = one_episode(labelling)
+    with torch.no_grad():
+        make_advantage(critic, CFG)(td)
+        v = critic(td.clone())["state_value"][0, :, 0]
+        v_next = critic(td["next"].clone())["state_value"][0, :, 0]
+    r = td["next", "reward"][0, :, 0]
+    bootstrap = CFG.gamma * v_next[-1] if labelling == "gym" else 0.0  # V(max_slots) only under gym
+    adv, gae = torch.zeros_like(r), 0.0
+    for t in reversed(range(len(r))):  # GAE by hand: delta_t = r_t + gamma V(s_t+1) - V(s_t)
+        delta = r[t] + (bootstrap if t == len(r) - 1 else CFG.gamma * v[t + 1]) - v[t]
+        gae = delta + (CFG.gamma * CFG.gae_lambda * gae if t < len(r) - 1 else 0.0)
+        adv[t] = gae
+    torch.testing.assert_close(td["advantage"][0, :, 0], adv, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(td["value_target"][0, -1, 0], r[-1] + bootstrap, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("bound", [0.7, None])
+def test_log_std_stays_under_its_soft_bound(bound):
+    """A huge entropy bonus drives the log-std up: to just under the bound, or, unbounded (SB3's
+    parameterisation, sigma = exp(theta)), past it."""
+    torch.manual_seed(0)
+    config = dataclasses.replace(CFG, ent_coef=100.0, log_std_max=bound)
+    actor, critic = make_actor(1, 13, config), make_critic(1, config)
+    loss, optimizer = make_loss(actor, critic, config), None
+    optimizer = torch.optim.Adam(loss.parameters(), lr=0.05)
+    scale = actor.module[0].module[1]
+    assert torch.allclose(scale.log_std(), torch.zeros(13), atol=1e-6)  # starts at log_std_init
+    n = 64
+    td = TensorDict({"observation": torch.randint(0, 10, (n, 1)).float()}, batch_size=[n])
+    with torch.no_grad():
+        actor(td)
+    td["advantage"], td["value_target"] = torch.randn(n, 1), torch.randn(n, 1)
+    for _ in range(300):
+        terms = loss(td.clone())
+        optimizer.zero_grad()
+        (terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]).backward()
+        optimizer.step()
+    log_std = scale.log_std().detach()
+    if bound is None:
+        torch.testing.assert_close(log_std, scale.theta.detach())
+        assert (log_std > 2.0).all()
+    else:
+        assert (log_std <= bound).all() and (log_std > bound - 0.1).all()
 
 
 def test_loss_terms_equal_a_hand_computation():
@@ -161,8 +226,8 @@ def small_problem():
 def test_ppo_raises_the_mean_episode_reward():
     """Reduced problem: 2-slot episodes, 3 realisations. Full pitch thrust identifies in one slot
     (reward about -0.5); the initial policy mostly does not (about -1.4 over two slots). No entropy
-    bonus here, so that 24 updates show it (measured: -1.42 -> -0.80 and -1.39 -> -0.66 for seeds
-    0 and 1; with Table 1's 0.15 the same run only reaches about -1.0)."""
+    bonus here, so that 24 updates show it (measured with the shipped horizon labelling and the
+    bounded log-std: -1.43 -> -0.76 for seed 0)."""
     torch.manual_seed(0)
     manifest, scenario = small_problem()
     config = dataclasses.replace(CFG, n_steps=4, batch_size=32, learning_rate=3e-3, n_epochs=10, ent_coef=0.0)
@@ -186,6 +251,31 @@ def test_ppo_raises_the_mean_episode_reward():
 def tiny_args(out: Path, extra=()):
     sizes = ["--num-envs", "2", "--total-frames", "24", "--n-steps", "4", "--batch-size", "4"]
     return [*sizes, "--n-epochs", "2", "--eval-envs", "2", "--no-progress", "--out", str(out), *extra]
+
+
+@pytest.mark.slow
+def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path):
+    """After update 2 the policy is wrecked (every thruster and wheel at full command at every
+    slot): later evaluations fall, and the run hands back update 2's or an earlier one's sequence."""
+    config = resolve_config(build_parser().parse_args(tiny_args(tmp_path, ["--total-frames", "40"])))
+
+    def wreck(update, frames, net):
+        if update == 2:
+            with torch.no_grad():
+                net[0][-1].bias.fill_(5.0)
+        return False
+
+    summary = train(config, tmp_path, progress=False, on_update=wreck)
+    rows = read_metrics(tmp_path / "metrics.csv")
+    returns = [r["eval_return"] for r in rows]
+    assert len(rows) == 5 and max(returns[2:]) < max(returns[:2])  # the evaluations fell
+    best = int(np.argmax(returns)) + 1
+    assert summary["best_update"] == best <= 2 and summary["best_eval_return"] == max(returns)
+    saved = torch.load(tmp_path / "best" / "checkpoint.pt", weights_only=True)
+    assert saved["update"] == best
+    sequence = json.loads((tmp_path / "best_sequence.json").read_text())
+    assert sequence == json.loads((tmp_path / "best" / "best_sequence.json").read_text())
+    assert max(sequence[0]["thrusters"]) < 1.0  # not the wrecked policy's full commands
 
 
 @pytest.mark.slow
@@ -260,7 +350,7 @@ def test_damaged_checkpoints_are_refused(tmp_path, capsys):
     (tmp_path / "checkpoint.pt").write_bytes(b"\x80\x02garbage")
     with pytest.raises(CheckpointError, match="unreadable or truncated checkpoint"):
         load_checkpoint(tmp_path / "checkpoint.pt", config)
-    foreign = {"format": 1, "config": json.dumps({**config.to_dict(), "seed": 9})}
+    foreign = {"format": CHECKPOINT_FORMAT, "config": json.dumps({**config.to_dict(), "seed": 9})}
     torch.save(foreign, tmp_path / "checkpoint.pt")
     with pytest.raises(CheckpointError, match=r"saved with other settings \(seed\)"):
         load_checkpoint(tmp_path / "checkpoint.pt", config)

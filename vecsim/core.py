@@ -17,10 +17,11 @@ over each period of ``sample_hz`` (a boxcar, which cuts white noise by the squar
 samples averaged), relative to the first averaged sample (the unknown initial rate cancels), times
 ``rate_scale``.
 
-Episode end: ``terminated`` on success (F1 = 1) or on any body-rate component of any spacecraft
-above the rate limit (which also costs ``rate_limit_penalty``), ``truncated`` at the slot limit;
-with ``labelling = "paper"``, the rate limit and the slot limit terminate and success truncates
-(paper 3.1). ``reset(mask)`` restarts only the masked environments, each with fresh noise drawn
+Episode end (``labelling = "horizon"``, the default): ``terminated`` on success (F1 = 1), on any
+body-rate component of any spacecraft above the rate limit (which also costs
+``rate_limit_penalty``) and at the slot limit; never ``truncated``. With ``"gym"`` the slot limit
+truncates instead; with ``"paper"`` the rate limit and the slot limit terminate and success
+truncates (paper 3.1). ``reset(mask)`` restarts only the masked environments, each with fresh noise drawn
 from its own generator, so environments never share random numbers and a seed replays a rollout.
 
 The two expensive parts are passed in, so that a peer or a timer composes with the core instead
@@ -271,7 +272,10 @@ class DeployerCore:
         reward = -rew.a0 - rew.a1 * thruster_cost - rew.a2 * wheel_cost + rew.a3 * f1
         reward = reward - rew.rate_limit_penalty * rate_exceeded.double()
         at_limit = self.slot >= self.max_slots
-        if self.scenario.episode.labelling == "paper":
+        labelling = self.scenario.episode.labelling
+        if labelling == "horizon":
+            terminated, truncated = rate_exceeded | success | at_limit, torch.zeros_like(success)
+        elif labelling == "paper":
             terminated, truncated = rate_exceeded | at_limit, success & ~(rate_exceeded | at_limit)
         else:
             terminated, truncated = rate_exceeded | success, at_limit & ~(rate_exceeded | success)

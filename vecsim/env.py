@@ -34,7 +34,9 @@ class DeployerEnv(EnvBase):
     """Batched deployer environment (module docstring). ``manifest`` and ``scenario``: objects,
     files or shipped names. ``first_env``: where this batch starts in a larger one split over
     processes; environment e draws the random numbers of environment first_env + e.
-    ``simulator``, ``clusterer``: passed to ``DeployerCore`` (default: the batched torch ones)."""
+    ``simulator``, ``clusterer``: passed to ``DeployerCore`` (default: the batched torch ones).
+    ``step_counter``: a (1,) int64 tensor, possibly in shared memory, to which every step adds
+    ``num_envs`` (a progress bar in another thread or process reads it)."""
 
     batch_locked = True
 
@@ -48,6 +50,7 @@ class DeployerEnv(EnvBase):
         first_env: int = 0,
         simulator=None,
         clusterer=None,
+        step_counter: torch.Tensor | None = None,
     ):
         manifest, scenario = load_manifest(manifest), load_scenario(scenario)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
@@ -55,6 +58,7 @@ class DeployerEnv(EnvBase):
             manifest, scenario, num_envs, seed=seed, device=device, first_env=first_env,
             simulator=simulator, clusterer=clusterer,
         )  # fmt: skip
+        self.step_counter = step_counter
         shape = (num_envs, 1)
         low, high = self.core.low.cpu(), self.core.high.cpu()
         n_act = low.numel()
@@ -88,6 +92,8 @@ class DeployerEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         r = self.core.step(tensordict.get("action"))
+        if self.step_counter is not None:
+            self.step_counter += self.batch_size[0]
         column = dict(dtype=torch.float32, device=self.device)
         return TensorDict(
             {

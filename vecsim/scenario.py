@@ -35,11 +35,14 @@ class Reward:
 
 @dataclass(frozen=True)
 class Episode:
-    """``labelling``: "gym" (success and the rate limit terminate, the slot limit truncates) or
-    "paper" (the rate limit and the slot limit terminate, F1 = 1 truncates, paper 3.1).
+    """``labelling``: "horizon" (success, the rate limit and the slot limit all terminate: the
+    observation is the slot count, so the slot limit is part of the state and reaching it ends the
+    episode; only a rollout's end bootstraps), "gym" (success and the rate limit terminate, the slot
+    limit truncates) or "paper" (the rate limit and the slot limit terminate, F1 = 1 truncates,
+    paper 3.1).
     ``stages``: the candidate configurations (indices into the manifest's), all when empty."""
 
-    labelling: str = "gym"
+    labelling: str = "horizon"
     stages: tuple = ()
 
 
@@ -74,7 +77,7 @@ class Scenario:
 
 
 SECTIONS = {"reward": Reward, "episode": Episode, "classifier": Classifier}
-LABELLINGS = ("gym", "paper")
+LABELLINGS = ("horizon", "gym", "paper")
 MODES = ("exact", "incremental")
 DTYPES = ("float64", "float32")  # the precision of the reward's soft-DTW
 

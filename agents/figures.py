@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.metrics import best_update
 from vecsim.action import ActionLayout
 from vecsim.sequence import Sequence
 
@@ -27,13 +28,32 @@ def pyplot():
 
 
 def plot_reward(rows: list[dict], path: Path, title: str) -> None:
-    """Mean episode reward of each update's rollout against frames, from metrics.csv rows."""
+    """Mean episode reward of each update's rollout, and the evaluation return of its
+    deterministic sequence with the best update marked, against frames, from metrics.csv rows."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=SIZE)
-    ax.plot([r["frames"] for r in rows], [r["mean_episode_reward"] for r in rows], marker="o", ms=3)
+    frames = [r["frames"] for r in rows]
+    ax.plot(
+        frames,
+        [r["mean_episode_reward"] for r in rows],
+        marker="o",
+        ms=3,
+        label="rollouts: mean episode reward",
+    )
+    ax.plot(
+        frames,
+        [r["eval_return"] for r in rows],
+        marker="s",
+        ms=3,
+        label="deterministic sequence: evaluation return",
+    )
+    if rows:
+        best = rows[best_update(rows) - rows[0]["update"]]
+        ax.plot([best["frames"]], [best["eval_return"]], "k*", ms=14, label=f"best: update {best['update']}")
+    ax.legend(loc="lower right")
     ax.set_xlabel("frames (environment steps)")
-    ax.set_ylabel("mean episode reward")
-    ax.set_title(f"Mean episode reward: {title}")
+    ax.set_ylabel("episode return (Eq. 11)")
+    ax.set_title(f"Episode return: {title}")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

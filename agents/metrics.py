@@ -53,6 +53,11 @@ def episode_stats(batch) -> dict:
     }
 
 
+def best_update(rows: list[dict]) -> int:
+    """The update of the highest evaluation return (the first, on a tie)."""
+    return max(rows, key=lambda r: (r["eval_return"], -r["update"]))["update"]
+
+
 def read_metrics(path: Path) -> list[dict]:
     """The rows of a metrics.csv ([] when there is none)."""
     if not path.exists():

@@ -44,7 +44,14 @@ from agents.collectors import make_collector, seed_rollout
 from agents.config import RunConfig
 from agents.evaluate import deterministic_sequence, evaluate_policy, policy_net
 from agents.figures import plot_actuators, plot_reward
-from agents.metrics import METRICS, episode_stats, read_metrics, tensorboard_writer, write_metrics
+from agents.metrics import (
+    METRICS,
+    best_update,
+    episode_stats,
+    read_metrics,
+    tensorboard_writer,
+    write_metrics,
+)
 from agents.ppo import (
     make_actor,
     make_advantage,
@@ -235,11 +242,6 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
     return finish(config, out, actor, rows)
-
-
-def best_update(rows: list[dict]) -> int:
-    """The update of the highest evaluation return (the first, on a tie)."""
-    return max(rows, key=lambda r: (r["eval_return"], -r["update"]))["update"]
 
 
 def finish(config: RunConfig, out: Path, actor, rows: list[dict]) -> dict:

@@ -33,20 +33,10 @@ def plot_reward(rows: list[dict], path: Path, title: str) -> None:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=SIZE)
     frames = [r["frames"] for r in rows]
-    ax.plot(
-        frames,
-        [r["mean_episode_reward"] for r in rows],
-        marker="o",
-        ms=3,
-        label="rollouts: mean episode reward",
-    )
-    ax.plot(
-        frames,
-        [r["eval_return"] for r in rows],
-        marker="s",
-        ms=3,
-        label="deterministic sequence: evaluation return",
-    )
+    curves = (("mean_episode_reward", "o", "rollouts: mean episode reward"),
+              ("eval_return", "s", "deterministic sequence: evaluation return"))  # fmt: skip
+    for key, marker, label in curves:
+        ax.plot(frames, [r[key] for r in rows], marker=marker, ms=3, label=label)
     if rows:
         best = rows[best_update(rows) - rows[0]["update"]]
         ax.plot([best["frames"]], [best["eval_return"]], "k*", ms=14, label=f"best: update {best['update']}")

@@ -1,8 +1,9 @@
 """Checkpoints of a training run: written atomically, refused by name when they cannot be used.
 
 ``checkpoint.pt`` holds the update and frame counts, the run's configuration, the networks, the
-optimiser, torch's random state and, when the environments live in this process, every
-environment's random streams (``DeployerCore.rng_state``). It is written to a temporary file,
+optimiser, the best update so far (its number, evaluation return and networks), torch's random
+state and, when the environments live in this process, every environment's random streams
+(``DeployerCore.rng_state``). It is written to a temporary file,
 synced, and renamed over the old one, so a kill never leaves half a checkpoint; it loads with
 ``torch.load(weights_only=True)``.
 """
@@ -17,25 +18,27 @@ import torch
 
 from agents.config import RunConfig
 
-CHECKPOINT_FORMAT = 2  # 2: the bounded log-std and the per-update evaluation
+CHECKPOINT_FORMAT = 3  # 2: the bounded log-std and the per-update evaluation; 3: the best update
 
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be used: truncated, corrupted, or from another run's settings."""
 
 
-def save_checkpoint(path: Path, update: int, frames: int, modules: dict, core, config: RunConfig) -> None:
-    """Write the checkpoint (module docstring). ``modules``: actor, critic, optimizer; ``core``:
-    the in-process environments' ``DeployerCore``, or None when they live in collector workers."""
+def save_checkpoint(
+    path: Path, update: int, frames: int, networks: dict, core, config: RunConfig, best: dict | None = None
+) -> None:
+    """Write the checkpoint (module docstring). ``networks``: the state dicts of actor, critic and
+    optimizer; ``core``: the in-process environments' ``DeployerCore``, or None when they live in
+    collector workers; ``best``: the best update so far (update, frames, eval_return, networks)."""
     streams = core.rng_state() if core is not None else {"noise": [], "kmeans": []}
     state = {
         "format": CHECKPOINT_FORMAT,
         "update": update,
         "frames": frames,
         "config": json.dumps(config.to_dict(), sort_keys=True),
-        "actor": modules["actor"].state_dict(),
-        "critic": modules["critic"].state_dict(),
-        "optimizer": modules["optimizer"].state_dict(),
+        **networks,
+        "best": best,
         "torch_rng": torch.get_rng_state(),
         "env_rng": streams["noise"],
         "kmeans_rng": streams["kmeans"],

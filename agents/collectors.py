@@ -26,16 +26,27 @@ from vecsim.env import DeployerEnv
 
 
 class WorkerEnv(DeployerEnv):
-    """A collector worker's environments; seeding them also seeds the worker's torch stream."""
+    """A collector worker's environments; seeding them also seeds the worker's torch stream.
+
+    TorchRL's worker answers a seed by seeding the environment and then ``torch.manual_seed``
+    with the same seed in every worker, so the worker's own stream is seeded at the next reset
+    (``set_seed`` ends with one), from (seed, first environment)."""
 
     def _set_seed(self, seed: int | None) -> None:
         super()._set_seed(seed)
-        torch.manual_seed((0 if seed is None else int(seed)) * 1009 + self.core.first_env)
+        self._torch_seed = (0 if seed is None else int(seed)) * 1009 + self.core.first_env
+
+    def _reset(self, tensordict=None, **kwargs):
+        if getattr(self, "_torch_seed", None) is not None:
+            torch.manual_seed(self._torch_seed)
+            self._torch_seed = None  # once per seeding: partial resets inside a rollout draw on
+        return super()._reset(tensordict, **kwargs)
 
 
 def rollout_seed(seed: int, update: int) -> int:
-    """The seed of the rollout that starts after ``update`` updates (module docstring)."""
-    return seed + 1_000_003 * update
+    """The seed of the rollout that starts after ``update`` updates (module docstring), within
+    numpy's 32-bit range."""
+    return (seed + 1_000_003 * update) % 2**32
 
 
 def seed_rollout(collector: Collector, config: RunConfig, update: int) -> None:
@@ -47,7 +58,8 @@ def worker_envs(
     manifest: str, scenario: str, num_envs: int, first_env: int, device: str, step_counter: torch.Tensor
 ) -> WorkerEnv:
     """One collector worker's environments (seeded before each rollout by ``seed_rollout``); each
-    step adds to the shared ``step_counter``."""
+    step adds to ``step_counter``, shared with the trainer (it travels as a keyword argument of the
+    worker process, which keeps its shared memory; TorchRL pickles the maker itself by value)."""
     return WorkerEnv(
         num_envs, manifest, scenario, seed=0, device=device, first_env=first_env, step_counter=step_counter
     )
@@ -65,12 +77,12 @@ def make_collector(config: RunConfig, env: DeployerEnv, actor, total_frames: int
         return Collector(env, actor, auto_register_policy_transforms=False, **common)
     per = config.num_envs // n
     makers = [
-        functools.partial(
-            worker_envs, config.manifest, config.scenario, per, k * per, config.device, env.step_counter
-        )
+        functools.partial(worker_envs, config.manifest, config.scenario, per, k * per, config.device)
         for k in range(n)
     ]
+    counters = [{"step_counter": env.step_counter} for _ in range(n)]
     # atomic: workers copy the weights when told (after each update), never a half-updated network
     sync = {"policy": SharedMemWeightSyncScheme(atomic=True)}
     return Collector(makers, actor, num_collectors=n, sync=True, cat_results=0, num_threads=config.threads,
-                     num_sub_threads=config.threads, weight_sync_schemes=sync, **common)  # fmt: skip
+                     num_sub_threads=config.threads, weight_sync_schemes=sync, create_env_kwargs=counters,
+                     **common)  # fmt: skip

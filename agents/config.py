@@ -196,8 +196,8 @@ def make_run_config(
     **ppo,
 ) -> RunConfig:
     """A checked RunConfig: the scenario's [ppo] (and total_frames) overridden by ``ppo`` values
-    that are not None. Bad values raise ValueError (or ScenarioError, ManifestError) naming the
-    flag that sets them."""
+    that are not None (so ``log_std_max="none"``, the string, asks for the unbounded log-std).
+    Bad values raise ValueError (or ScenarioError, ManifestError) naming the flag that sets them."""
     scenario, manifest = load_scenario(scenario), load_manifest(manifest)
     config = ppo_config(scenario.ppo, scenario.source, ppo)
     if total_frames is None:

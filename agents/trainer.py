@@ -12,15 +12,17 @@ describes and writes to ``out``:
                         also in best/
     classifier.pt       barycenters and open-set threshold of that sequence (``vecsim.calibration``),
                         also in best/
-    reward.png          mean episode reward against frames (``agents.figures``)
+    reward.png          rollouts' mean episode reward and the evaluation return against frames,
+                        the best update starred (``agents.figures``)
     actuators.png       actuator utilisation per slot of the sequence
     summary.json        what the command prints at the end
 
 Evaluation: after every update the deterministic policy's sequence is scored on ``eval_envs``
 fixed environments (seed + 1, re-seeded each time, so every update meets the same noise) by its
 Eq. 11 return (``agents.evaluate.evaluate_policy``), as Stable-Baselines3's ``EvalCallback``
-does; the run keeps the update of the highest return (the first, on a tie) and hands back its
-sequence, whatever the later updates do.
+does; the run keeps the update of the highest return (the first, on a tie; in the checkpoint
+too) and hands back its sequence, whatever the later updates do. That sequence's own score comes
+from other environments (seed + 2), not the ones that chose it.
 
 Rollouts: every update collects ``n_steps`` steps from each of ``num_envs`` environments (SB3's
 per-environment convention), and every rollout starts from freshly reset environments (TorchRL's
@@ -32,6 +34,7 @@ interrupted (with collector workers, see ``agents.collectors``).
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import threading
 from pathlib import Path
@@ -46,7 +49,6 @@ from agents.evaluate import deterministic_sequence, evaluate_policy, policy_net
 from agents.figures import plot_actuators, plot_reward
 from agents.metrics import (
     METRICS,
-    best_update,
     episode_stats,
     read_metrics,
     tensorboard_writer,
@@ -163,6 +165,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
     frames_per_batch = config.frames_per_update
     buffer = make_buffer(frames_per_batch, ppo)
     modules = {"actor": actor, "critic": critic, "optimizer": optimizer}
+    best = None  # the best update so far: update, frames, eval_return, networks
     evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 1, device=config.device)
     update, frames, rows = 0, 0, []
     state = None
@@ -177,8 +180,13 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                 f"{out / 'checkpoint.pt'}: damaged networks or optimiser ({str(err)[:200]})"
             ) from None
         update, frames = state["update"], state["frames"]
+        best = state.get("best")
+        if not isinstance(best, dict) or not {"update", "frames", "eval_return", "networks"} <= best.keys():
+            raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged checkpoint (no best update)")
         rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    if best is not None:
+        write_best(out, best, config)  # best/ as of the checkpoint, whatever a killed run left there
     checkpointed = update
     total_updates = -(-config.total_frames // frames_per_batch)
     remaining = total_updates - update
@@ -211,9 +219,10 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                 frames += batch.numel()
                 scores = evaluate_policy(policy_net(actor), evaluator, config.seed + 1)
                 row = {"update": update, "frames": frames, **stats, **losses, **scores}
-                if best_update(rows + [row]) == update:
-                    (out / "best").mkdir(exist_ok=True)
-                    save_checkpoint(out / "best" / "checkpoint.pt", update, frames, modules, None, config)
+                if best is None or row["eval_return"] > best["eval_return"]:  # the first, on a tie
+                    best = {"update": update, "frames": frames, "eval_return": row["eval_return"],
+                            "networks": networks(modules)}  # fmt: skip
+                    write_best(out, best, config)
                 rows.append(row)
                 write_metrics(out / "metrics.csv", rows)
                 if writer is not None:
@@ -225,8 +234,9 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                     fuel=f"{stats['mean_thruster_cost']:.3f}",
                 )  # fmt: skip
                 if update % config.checkpoint_every == 0 or update == total_updates:
+                    core = env.core if local else None
                     save_checkpoint(
-                        out / "checkpoint.pt", update, frames, modules, env.core if local else None, config
+                        out / "checkpoint.pt", update, frames, networks(modules), core, config, best
                     )
                     checkpointed = update
                 if on_update is not None and on_update(update, frames, policy_net(actor)):
@@ -241,24 +251,27 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                 writer.close()
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
-    return finish(config, out, actor, rows)
+    return finish(config, out, actor, rows, best)
 
 
-def finish(config: RunConfig, out: Path, actor, rows: list[dict]) -> dict:
-    """The best update's sequence, its score on fresh environments, its classifier, the figures,
-    the summary."""
+def networks(modules: dict) -> dict:
+    """Copies of the state dicts of actor, critic and optimizer."""
+    return {name: copy.deepcopy(module.state_dict()) for name, module in modules.items()}
+
+
+def write_best(out: Path, best: dict, config: RunConfig) -> None:
+    """best/checkpoint.pt: the networks and optimiser of the best update."""
+    (out / "best").mkdir(exist_ok=True)
+    path = out / "best" / "checkpoint.pt"
+    save_checkpoint(path, best["update"], best["frames"], best["networks"], None, config)
+
+
+def finish(config: RunConfig, out: Path, actor, rows: list[dict], best: dict) -> dict:
+    """The best update's sequence, its score on fresh environments (seed + 2: not the ones that
+    chose it), its classifier, the figures, the summary."""
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
-    best = best_update(rows)
-    state = load_checkpoint(out / "best" / "checkpoint.pt", config)
-    try:
-        if state["update"] != best:
-            raise ValueError(f"it holds update {state['update']}, metrics.csv's best is {best}")
-        actor.load_state_dict(state["actor"])
-    except (KeyError, ValueError, RuntimeError) as err:
-        raise CheckpointError(
-            f"{out / 'best' / 'checkpoint.pt'}: cannot be used ({str(err)[:200]})"
-        ) from None
-    evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 1)
+    actor.load_state_dict(best["networks"]["actor"])
+    evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 2, device=config.device)
     sequence, score = deterministic_sequence(policy_net(actor), evaluator)
     classifier = calibrate_classifier(
         manifest, scenario, sequence, realisations=scenario.classifier.realisations
@@ -273,8 +286,8 @@ def finish(config: RunConfig, out: Path, actor, rows: list[dict]) -> dict:
         "finished": True,
         "update": len(rows),
         "frames": int(rows[-1]["frames"]) if rows else 0,
-        "best_update": best,
-        "best_eval_return": next(r["eval_return"] for r in rows if r["update"] == best),
+        "best_update": best["update"],
+        "best_eval_return": best["eval_return"],
         "slots": len(sequence),
         **score,
         "held_out_accuracy": classifier.calibration["held_out_accuracy"],

@@ -220,6 +220,8 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--batch-size", "100"], "--batch-size 100 is larger than a rollout"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--eval-envs", "0"], "--eval-envs must be >= 1, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--threads", "0"], "--threads must be >= 1, got 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--log-std-max", "wide"], "must be a number or none, got 'wide'"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--log-std-max", "0"], "--log-std-max must be > log_std_init (0), got 0.0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--threads", "5000"], "--threads must be <= 1024, got 5000"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "0"], "--num-envs must be >= 1, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "sprint"], "unknown scenario 'sprint'"),

@@ -5,7 +5,7 @@ import pytest
 import torch
 from torchrl.envs.utils import step_mdp
 
-from agents.collectors import make_collector
+from agents.collectors import make_collector, seed_rollout
 from agents.evaluate import policy_net
 from agents.metrics import read_metrics
 from agents.ppo import make_actor
@@ -78,3 +78,23 @@ def test_two_collectors_train_reproducibly_and_resume(tmp_path):
     assert resumed["finished"] and resumed["update"] == 3
     # every rollout is seeded from (seed, update): the resumed run is the uninterrupted one
     np.testing.assert_equal(read_metrics(tmp_path / "c" / "metrics.csv"), rows)
+
+
+@pytest.mark.slow
+def test_workers_draw_their_own_policy_noise_and_count_their_steps(tmp_path):
+    """Each worker samples from its own torch stream (TorchRL re-seeds every worker's global
+    stream with the same seed; WorkerEnv re-seeds its own at the next reset), and every worker's
+    steps reach the trainer's shared counter (the progress bar)."""
+    config = resolve_config(build_parser().parse_args(tiny(tmp_path)))
+    counter = torch.zeros(1, dtype=torch.int64).share_memory_()
+    env = DeployerEnv(1, step_counter=counter)
+    actor = make_actor(1, env.action_spec.shape[-1], config.ppo)
+    collector = make_collector(config, env, actor, 16)
+    try:
+        seed_rollout(collector, config, 0)
+        batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+    assert int(counter) == batch.numel() == 16
+    # environment 0 of worker 0 and environment 0 of worker 1 see the same observations
+    assert not torch.equal(batch["action"][0], batch["action"][2])

@@ -360,6 +360,18 @@ def test_damaged_checkpoints_are_refused(tmp_path, capsys):
     assert "truncated checkpoint" in capsys.readouterr().err
 
 
+def test_a_total_that_is_not_whole_rollouts_is_said():
+    from agents.train import rollout_note
+
+    config = resolve_config(build_parser().parse_args(["--num-envs", "16"]))  # speed: 20,000 frames
+    assert rollout_note(config, "the scenario's ppo.total_frames") == (
+        "note: the scenario's ppo.total_frames 20,000 is less than one rollout (2048 steps x 16 "
+        "environments = 32,768 frames): the run trains 1 update, 32,768 frames"
+    )
+    whole = resolve_config(build_parser().parse_args(["--num-envs", "16", "--total-frames", "65536"]))
+    assert rollout_note(whole, "--total-frames") is None
+
+
 def test_cli_help_and_bad_flags(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])

@@ -34,7 +34,8 @@ first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environm
 for our stack (TorchRL PPO on ``DeployerEnv`` x16) and for Stable-Baselines3's PPO on the
 paper-style reference environment, same seed, same Table 1 values, the same frames per update
 (``--n-steps`` per environment x 16 for us, x 16 in SB3's single environment), each within
-``--budget-s`` seconds of training. Evaluation time is not counted.
+``--budget-s`` seconds of training. This benchmark's own evaluation is not counted; our
+trainer's evaluation after every update (8 environments, one episode) is, as part of training.
 """
 
 from __future__ import annotations
@@ -338,7 +339,7 @@ def bench_train(args) -> dict:
     from vecsim.core import DeployerCore
 
     config = make_run_config(scenario=args.scenario, num_envs=16, n_steps=args.n_steps, seed=args.seed,
-                             total_frames=10**9)  # fmt: skip
+                             total_frames=10**9, threads=args.threads)  # fmt: skip
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
     rows = []
 

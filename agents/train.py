@@ -178,7 +178,8 @@ def main(argv=None) -> int:
     print(
         f"trained {summary['frames']} frames in {time.perf_counter() - start:.0f} s -> {args.out}\n"
         f"best sequence (update {summary['best_update']} of {summary['update']}, evaluation return "
-        f"{summary['best_eval_return']:.3f}): {summary['slots']} slots, F1 {summary['f1']:.3f} on "
+        f"{summary['best_eval_return']:.3f}): {summary['slots']} slot{'s' * (summary['slots'] != 1)}, "
+        f"F1 {summary['f1']:.3f} on "
         f"{config.eval_envs} fresh environments, thruster on-time {summary['thruster_on_time_s']:.1f} s "
         f"at full output, wheel energy {summary['wheel_energy_j']:.0f} J per spacecraft; classifier "
         f"held-out accuracy "

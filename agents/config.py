@@ -15,8 +15,7 @@ import typing
 from dataclasses import dataclass, field, fields
 
 from vecsim.core import DeployerCore
-from vecsim.files import as_number, check_table
-from vecsim.limits import MAX_MAGNITUDE
+from vecsim.files import check_table, typed_value
 from vecsim.manifest import load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
 
@@ -107,16 +106,7 @@ def _typed(name: str, value, where: str):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{where} must be a number or 'none', got {value!r}")
         kind = float
-    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        number = as_number(value)
-        if number is None:
-            raise ValueError(
-                f"{where} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}"
-            )
-        return number
-    if isinstance(value, bool) or not isinstance(value, kind):
-        raise ValueError(f"{where} must be {kind.__name__}, got {value!r}")
-    return value
+    return typed_value(value, kind, where, ValueError)
 
 
 def ppo_config(scenario_ppo: dict, source: str, overrides: dict) -> PPOConfig:

@@ -72,6 +72,20 @@ def as_number(value, limit: float = MAX_MAGNITUDE) -> float | None:
     return number if math.isfinite(number) and abs(number) <= limit else None
 
 
+def typed_value(value, kind: type, where: str, error: type[Exception]):
+    """``value`` checked against ``kind`` (float: a finite number of magnitude at most
+    MAX_MAGNITUDE, returned as a float; int, str: that type, never a bool); else ``error`` naming
+    ``where`` and the value."""
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        number = as_number(value)
+        if number is None:
+            raise error(f"{where} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}")
+        return number
+    if isinstance(value, bool) or not isinstance(value, kind):
+        raise error(f"{where} must be {kind.__name__}, got {value!r}")
+    return value
+
+
 def check_table(source: str, name: str, table, known, error: type[Exception]) -> dict:
     """``table`` when it is a table whose keys are all in ``known``; else ``error`` naming the file,
     the table (``name``, dotted; "" for the top level) and the first unknown key."""

@@ -13,8 +13,8 @@ from dataclasses import MISSING, dataclass, fields
 from importlib import resources
 from pathlib import Path
 
-from vecsim.files import as_number, check_table, read_toml
-from vecsim.limits import MAX_GAMMA, MAX_MAGNITUDE
+from vecsim.files import check_table, read_toml, typed_value
+from vecsim.limits import MAX_GAMMA
 
 
 class ScenarioError(ValueError):
@@ -93,16 +93,7 @@ def _typed(source: str, key: str, value, kind: type):
         ):
             raise ScenarioError(f"{source}: {key} must be a list of integers, got {value!r}")
         return tuple(value)
-    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        number = as_number(value)
-        if number is None:
-            raise ScenarioError(
-                f"{source}: {key} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}"
-            )
-        return number
-    if not isinstance(value, kind) or isinstance(value, bool):
-        raise ScenarioError(f"{source}: {key} must be {kind.__name__}, got {value!r}")
-    return value
+    return typed_value(value, kind, f"{source}: {key}", ScenarioError)
 
 
 def _section(source: str, name: str, table, cls):

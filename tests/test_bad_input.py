@@ -127,7 +127,9 @@ def bad(tmp_path_factory, run_dir_module):
     speed = (ROOT / "configs" / "scenarios" / "speed.toml").read_text()
     for name, old, new in (("gamma_bigint", "gamma = 0.1 ", f"gamma = {big} "), ("n_init_huge", "n_init = 1", "n_init = 1000000000000"),
                            ("mib0", "max_iter_barycenter = 100", "max_iter_barycenter = 0"), ("a0_huge", "a0 = 1.0 ", "a0 = 1e308 "),
-                           ("hz03", "sample_hz = 1.0 ", "sample_hz = 0.3 ")):  # fmt: skip
+                           ("hz03", "sample_hz = 1.0 ", "sample_hz = 0.3 "),
+                           ("std_true", "total_frames = 20000", "total_frames = 20000\nlog_std_max = true"),
+                           ("std_low", "total_frames = 20000", "total_frames = 20000\nlog_std_max = -1.0")):  # fmt: skip
         assert old in speed, old
         (tmp / f"{name}.toml").write_text(speed.replace(old, new))
         files[name] = str(tmp / f"{name}.toml")
@@ -232,6 +234,8 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{n_init_huge}"], "classifier.n_init must be in 1..100"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{mib0}"], "classifier.max_iter_barycenter must be in 1..10000"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a0_huge}"], "reward.a0 must be finite and at most"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{std_true}"], "ppo.log_std_max must be a number or 'none', got True"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{std_low}"], "ppo.log_std_max must be > log_std_init (0), got -1.0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--n-epochs", "100000000000"], "--n-epochs must be >= 1 and <= 1000"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--learning-rate", "1e300"], "--learning-rate must be finite and at most"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--seed", "-1"], "argument --seed: must be in 0..2147483647"),

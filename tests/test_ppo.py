@@ -360,6 +360,23 @@ def test_damaged_checkpoints_are_refused(tmp_path, capsys):
     assert "truncated checkpoint" in capsys.readouterr().err
 
 
+def test_a_scenario_can_unbound_the_log_std(tmp_path):
+    speed = (Path(__file__).parents[1] / "configs" / "scenarios" / "speed.toml").read_text()
+    (tmp_path / "wide.toml").write_text(
+        speed.replace("total_frames = 20000", 'total_frames = 20000\nlog_std_max = "none"')
+    )
+    assert (
+        resolve_config(build_parser().parse_args(["--scenario", str(tmp_path / "wide.toml")])).ppo.log_std_max
+        is None
+    )
+    assert resolve_config(build_parser().parse_args([])).ppo.log_std_max == 0.7
+    with pytest.raises(ValueError, match="ppo.n_epochs must be int, got 'none'"):
+        (tmp_path / "bad.toml").write_text(
+            speed.replace("total_frames = 20000", 'total_frames = 20000\nn_epochs = "none"')
+        )
+        resolve_config(build_parser().parse_args(["--scenario", str(tmp_path / "bad.toml")]))
+
+
 def test_a_total_that_is_not_whole_rollouts_is_said():
     from agents.train import rollout_note
 

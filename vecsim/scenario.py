@@ -111,9 +111,10 @@ def _section(source: str, name: str, table, cls):
 def _ppo_table(source: str, table) -> dict:
     if not isinstance(table, dict):
         raise ScenarioError(f"{source}: [ppo] must be a table, got {table!r}")
-    for key, value in table.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{source}: ppo.{key} must be a number, got {value!r}")
+    for key, value in table.items():  # "none": an optional setting left unset (ppo.log_std_max)
+        none = isinstance(value, str) and value.strip().lower() == "none"
+        if not none and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise ScenarioError(f"{source}: ppo.{key} must be a number or 'none', got {value!r}")
     return dict(table)
 
 

@@ -92,14 +92,15 @@ class TrainingInterrupted(KeyboardInterrupt):
 class RolloutProgress:
     """Moves the progress ``bar`` while a rollout is collected: every second a thread shows the
     frames of the finished updates plus what ``counter`` (frames stepped since, shared with the
-    collector workers) holds."""
+    collector workers) holds. Without a bar to show (``follow`` False), no thread runs."""
 
-    def __init__(self, bar: tqdm, counter: torch.Tensor, frames: int):
+    def __init__(self, bar: tqdm, counter: torch.Tensor, frames: int, follow: bool = True):
         self.bar, self.counter, self.frames = bar, counter, frames
         self.lock, self.stop = threading.Lock(), threading.Event()
         counter.zero_()
-        self.thread = threading.Thread(target=self._follow, daemon=True)
-        self.thread.start()
+        self.thread = threading.Thread(target=self._follow, daemon=True) if follow else None
+        if self.thread is not None:
+            self.thread.start()
 
     def _follow(self) -> None:
         while not self.stop.wait(1.0):
@@ -117,7 +118,10 @@ class RolloutProgress:
 
     def close(self) -> None:
         self.stop.set()
-        self.thread.join()
+        if (
+            self.thread is not None
+        ):  # a daemon: a thread stuck on a lock that Ctrl-C left held cannot hold up the exit
+            self.thread.join(timeout=5.0)
 
 
 @contextlib.contextmanager
@@ -207,7 +211,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
             seed_rollout(collector, config, update)
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
-        follower = RolloutProgress(bar, counter, frames)
+        follower = RolloutProgress(bar, counter, frames, follow=progress)
         try:
             for batch in collector:
                 stats = episode_stats(batch)

@@ -47,6 +47,7 @@ from agents.collectors import make_collector, seed_rollout
 from agents.config import RunConfig
 from agents.evaluate import deterministic_sequence, evaluate_policy, policy_net
 from agents.figures import plot_actuators, plot_reward
+from agents.interrupt import reliable_interrupt
 from agents.metrics import (
     METRICS,
     episode_stats,
@@ -212,47 +213,49 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
         follower = RolloutProgress(bar, counter, frames, follow=progress)
-        try:
-            for batch in collector:
-                stats = episode_stats(batch)
-                losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
-                update += 1
-                if not local:
-                    collector.update_policy_weights_()
-                    seed_rollout(collector, config, update)
-                frames += batch.numel()
-                scores = evaluate_policy(policy_net(actor), evaluator, config.seed + 1)
-                row = {"update": update, "frames": frames, **stats, **losses, **scores}
-                if best is None or row["eval_return"] > best["eval_return"]:  # the first, on a tie
-                    best = {"update": update, "frames": frames, "eval_return": row["eval_return"],
-                            "networks": networks(modules)}  # fmt: skip
-                    write_best(out, best, config)
-                rows.append(row)
-                write_metrics(out / "metrics.csv", rows)
+        with reliable_interrupt() as interrupt:  # Ctrl-C is not lost inside torch.compile
+            try:
+                for batch in collector:
+                    stats = episode_stats(batch)
+                    losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
+                    update += 1
+                    if not local:
+                        collector.update_policy_weights_()
+                        seed_rollout(collector, config, update)
+                    frames += batch.numel()
+                    scores = evaluate_policy(policy_net(actor), evaluator, config.seed + 1)
+                    row = {"update": update, "frames": frames, **stats, **losses, **scores}
+                    if best is None or row["eval_return"] > best["eval_return"]:  # the first, on a tie
+                        best = {"update": update, "frames": frames, "eval_return": row["eval_return"],
+                                "networks": networks(modules)}  # fmt: skip
+                        write_best(out, best, config)
+                    rows.append(row)
+                    write_metrics(out / "metrics.csv", rows)
+                    if writer is not None:
+                        for key in METRICS[2:]:
+                            writer.add_scalar(key, row[key], frames)
+                    follower.rollout_done(frames)
+                    bar.set_postfix(
+                        reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
+                        fuel=f"{stats['mean_thruster_cost']:.3f}",
+                    )  # fmt: skip
+                    if update % config.checkpoint_every == 0 or update == total_updates:
+                        core = env.core if local else None
+                        save_checkpoint(
+                            out / "checkpoint.pt", update, frames, networks(modules), core, config, best
+                        )
+                        checkpointed = update
+                    if on_update is not None and on_update(update, frames, policy_net(actor)):
+                        break
+            except KeyboardInterrupt:
+                interrupt.caught()
+                raise TrainingInterrupted(update, checkpointed) from None
+            finally:
+                follower.close()
+                bar.close()
+                collector.shutdown()
                 if writer is not None:
-                    for key in METRICS[2:]:
-                        writer.add_scalar(key, row[key], frames)
-                follower.rollout_done(frames)
-                bar.set_postfix(
-                    reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
-                    fuel=f"{stats['mean_thruster_cost']:.3f}",
-                )  # fmt: skip
-                if update % config.checkpoint_every == 0 or update == total_updates:
-                    core = env.core if local else None
-                    save_checkpoint(
-                        out / "checkpoint.pt", update, frames, networks(modules), core, config, best
-                    )
-                    checkpointed = update
-                if on_update is not None and on_update(update, frames, policy_net(actor)):
-                    break
-        except KeyboardInterrupt:
-            raise TrainingInterrupted(update, checkpointed) from None
-        finally:
-            follower.close()
-            bar.close()
-            collector.shutdown()
-            if writer is not None:
-                writer.close()
+                    writer.close()
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
     return finish(config, out, actor, rows, best)

@@ -400,6 +400,27 @@ def test_ctrl_c_in_training_says_how_to_resume(tmp_path):
     assert "--resume continues from update" in err
 
 
+def test_ctrl_c_swallowed_by_a_library_is_raised_again():
+    """A KeyboardInterrupt dropped where it was raised (as a torch.compile guard drops it) comes
+    back until the loop has caught one; then no more, and the old handler returns."""
+    from agents.interrupt import reliable_interrupt
+
+    before, swallowed = signal.getsignal(signal.SIGINT), 0
+    with reliable_interrupt(retry_s=0.05) as interrupt:
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            swallowed += 1
+        deadline = time.monotonic() + 10
+        with pytest.raises(KeyboardInterrupt):
+            while time.monotonic() < deadline:
+                time.sleep(0.01)
+        interrupt.caught()
+        time.sleep(0.3)  # no retry after the catch
+    assert swallowed == 1 and time.monotonic() < deadline
+    assert signal.getsignal(signal.SIGINT) is before
+
+
 @pytest.mark.parametrize(
     "module, argv",
     [

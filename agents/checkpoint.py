@@ -2,10 +2,10 @@
 
 ``checkpoint.pt`` holds the update and frame counts, the run's configuration, the networks, the
 optimiser, the best update so far (its number, evaluation return and networks), torch's random
-state and, when the environments live in this process, every environment's random streams
-(``DeployerCore.rng_state``). It is written to a temporary file,
-synced, and renamed over the old one, so a kill never leaves half a checkpoint; it loads with
-``torch.load(weights_only=True)``.
+state, and the running episodes (``agents.collectors.InFlight``: every environment's state and
+random streams, and each collector worker's torch stream), which go on in the next rollout. It is
+written to a temporary file, synced, and renamed over the old one, so a kill never leaves half a
+checkpoint; it loads with ``torch.load(weights_only=True)``.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import torch
 
 from agents.config import RunConfig
 
-CHECKPOINT_FORMAT = 3  # 2: the bounded log-std and the per-update evaluation; 3: the best update
+CHECKPOINT_FORMAT = 4  # 2: bounded log-std, per-update evaluation; 3: best update; 4: running episodes
 
 
 class CheckpointError(RuntimeError):
@@ -26,12 +26,17 @@ class CheckpointError(RuntimeError):
 
 
 def save_checkpoint(
-    path: Path, update: int, frames: int, networks: dict, core, config: RunConfig, best: dict | None = None
+    path: Path,
+    update: int,
+    frames: int,
+    networks: dict,
+    in_flight: dict | None,
+    config: RunConfig,
+    best: dict | None = None,
 ) -> None:
     """Write the checkpoint (module docstring). ``networks``: the state dicts of actor, critic and
-    optimizer; ``core``: the in-process environments' ``DeployerCore``, or None when they live in
-    collector workers; ``best``: the best update so far (update, frames, eval_return, networks)."""
-    streams = core.rng_state() if core is not None else {"noise": [], "kmeans": []}
+    optimizer; ``in_flight``: the running episodes (``InFlight.read()``; None for the networks
+    alone); ``best``: the best update so far (update, frames, eval_return, networks)."""
     state = {
         "format": CHECKPOINT_FORMAT,
         "update": update,
@@ -40,8 +45,7 @@ def save_checkpoint(
         **networks,
         "best": best,
         "torch_rng": torch.get_rng_state(),
-        "env_rng": streams["noise"],
-        "kmeans_rng": streams["kmeans"],
+        "in_flight": in_flight,
     }
     tmp = path.with_suffix(".tmp")
     torch.save(state, tmp)
@@ -93,8 +97,6 @@ def load_checkpoint(path: Path, config: RunConfig) -> dict:
     return state
 
 
-def restore_rng(state: dict, core) -> None:
-    """Torch's random state and, with ``core``, every environment's streams, from a checkpoint."""
+def restore_rng(state: dict) -> None:
+    """Torch's random state, from a checkpoint."""
     torch.set_rng_state(state["torch_rng"])
-    if core is not None:
-        core.load_rng_state({"noise": state["env_rng"], "kmeans": state["kmeans_rng"]})

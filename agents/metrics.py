@@ -15,7 +15,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-import torch
 
 METRICS = [
     "update", "frames", "episodes", "mean_episode_reward", "mean_final_f1", "success_rate",
@@ -27,20 +26,14 @@ COUNTS = ("update", "frames", "episodes")  # the integer columns
 
 
 def episode_stats(batch) -> dict:
-    """Completed episodes of a rollout (num_envs, n_steps): return, final F1, success, length."""
-    reward = batch["next", "reward"][..., 0]
+    """The episodes that ended in a rollout (num_envs, n_steps), whole even when they began in an
+    earlier rollout: return (the environment's ``episode_return``), final F1, success, slots."""
     done = batch["next", "done"][..., 0]
-    f1, thr, whl = (batch["next", k][..., 0] for k in ("f1", "thruster_cost", "wheel_cost"))
-    success = batch["next", "f1"][..., 0] >= 1.0 - 1e-6
-    returns, finals, lengths, wins = [], [], [], []
-    for e in range(reward.shape[0]):
-        start = 0
-        for t in torch.nonzero(done[e]).reshape(-1).tolist():
-            returns.append(float(reward[e, start : t + 1].sum()))
-            finals.append(float(f1[e, t]))
-            wins.append(float(success[e, t]))
-            lengths.append(t + 1 - start)
-            start = t + 1
+    thr, whl = (batch["next", k][..., 0] for k in ("thruster_cost", "wheel_cost"))
+    ended = {k: batch["next", k][..., 0][done] for k in ("episode_return", "f1", "observation")}
+    returns, finals = ended["episode_return"].tolist(), ended["f1"].tolist()
+    lengths = ended["observation"].tolist()  # slots taken
+    wins = [float(f >= 1.0 - 1e-6) for f in finals]
     mean = lambda xs: float(np.mean(xs)) if xs else float("nan")  # noqa: E731
     return {
         "episodes": len(returns),

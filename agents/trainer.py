@@ -25,10 +25,11 @@ too) and hands back its sequence, whatever the later updates do. That sequence's
 from other environments (seed + 2), not the ones that chose it.
 
 Rollouts: every update collects ``n_steps`` steps from each of ``num_envs`` environments (SB3's
-per-environment convention), and every rollout starts from freshly reset environments (TorchRL's
-``reset_at_each_iter``). Resuming restores the networks, the optimiser, torch's and every
-environment's random streams, so a resumed run continues with the same numbers as one never
-interrupted (with collector workers, see ``agents.collectors``).
+per-environment convention); episodes run on from one rollout into the next, as SB3's do
+(``agents.collectors``), so an episode longer than what is left of a rollout is still one episode
+in the metrics and in GAE (the rollout's last step bootstraps from the critic). Resuming restores
+the networks, the optimiser, torch's random stream and the running episodes with their random
+streams, so a resumed run continues with the same numbers as one never interrupted.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ import torch
 from tqdm import tqdm
 
 from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
-from agents.collectors import make_collector, seed_rollout
+from agents.collectors import InFlight, make_collector
 from agents.config import RunConfig
 from agents.evaluate import deterministic_sequence, evaluate_policy, policy_net
 from agents.figures import plot_actuators, plot_reward
@@ -188,6 +189,10 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
         best = state.get("best")
         if not isinstance(best, dict) or not {"update", "frames", "eval_return", "networks"} <= best.keys():
             raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged checkpoint (no best update)")
+        try:
+            InFlight.check(state.get("in_flight"), env, config)
+        except ValueError as err:
+            raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged running episodes ({err})") from None
         rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
     if best is not None:
@@ -198,18 +203,17 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
     if stop_after is not None:
         remaining = min(remaining, stop_after - update)
     if remaining > 0:
-        collector = make_collector(config, env, actor, remaining * frames_per_batch)
-        # restore the random streams after the collector's own first reset
+        resumed = state["in_flight"] if state is not None else None
+        collector, in_flight = make_collector(config, env, actor, remaining * frames_per_batch, resumed)
+        # torch's stream after the collector's own first reset
         if state is not None:
             try:
-                restore_rng(state, env.core if local else None)
+                restore_rng(state)
             except (KeyError, TypeError, ValueError, RuntimeError) as err:
                 collector.shutdown()
                 raise CheckpointError(
                     f"{out / 'checkpoint.pt'}: damaged random streams ({str(err)[:200]})"
                 ) from None
-        if not local:
-            seed_rollout(collector, config, update)
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
         follower = RolloutProgress(bar, counter, frames, follow=progress)
@@ -221,7 +225,6 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                     update += 1
                     if not local:
                         collector.update_policy_weights_()
-                        seed_rollout(collector, config, update)
                     frames += batch.numel()
                     scores = evaluate_policy(policy_net(actor), evaluator, config.seed + 1)
                     row = {"update": update, "frames": frames, **stats, **losses, **scores}
@@ -240,9 +243,14 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                         fuel=f"{stats['mean_thruster_cost']:.3f}",
                     )  # fmt: skip
                     if update % config.checkpoint_every == 0 or update == total_updates:
-                        core = env.core if local else None
                         save_checkpoint(
-                            out / "checkpoint.pt", update, frames, networks(modules), core, config, best
+                            out / "checkpoint.pt",
+                            update,
+                            frames,
+                            networks(modules),
+                            in_flight.read(),
+                            config,
+                            best,
                         )
                         checkpointed = update
                     if on_update is not None and on_update(update, frames, policy_net(actor)):

@@ -56,10 +56,11 @@ def test_a_reset_starts_from_scratch_as_the_exact_mode(deployer):
     """After a reset the first clustering is the exact one, drawn from the environment's stream."""
     from vecsim.clusterers import KMeansClusterer
 
-    def stream(state):
-        name, keys, pos, has_gauss, cached = state
+    def stream(snapshot, e):  # environment e's k-means stream, as the core holds it now
         rs = np.random.RandomState()
-        rs.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+        rs.set_state(("MT19937", snapshot["kmeans_keys"][e].numpy().astype(np.uint32),
+                      int(snapshot["kmeans_pos"][e]), int(snapshot["kmeans_has_gauss"][e]),
+                      float(snapshot["kmeans_cached"][e])))  # fmt: skip
         return rs
 
     actions = random_actions(4, 3, seed=5)
@@ -68,7 +69,7 @@ def test_a_reset_starts_from_scratch_as_the_exact_mode(deployer):
     core.reset(torch.tensor([True, False, True, False]))
     assert sorted(core.clusterer.state) == [1, 3]
     core.advance(actions[0])
-    streams = [stream(state) for state in core.rng_state()["kmeans"]]
+    streams = [stream(core.snapshot(), e) for e in range(4)]
     exact = KMeansClusterer(core.scenario.classifier).labels(
         torch.stack([core.series(0), core.series(2)]), [0, 2], core.n_configs, [streams[0], streams[2]]
     )
@@ -101,11 +102,11 @@ def test_incremental_agrees_with_exact_at_least_as_often_as_exact_with_itself(ma
     exact = episode_f1(DeployerCore(manifest, scenario("exact", name, "float64"), num_envs, seed=0), actions)
     inc = episode_f1(DeployerCore(manifest, scenario("incremental", name), num_envs, seed=0), actions)
     other = DeployerCore(manifest, scenario("exact", name, "float64"), num_envs, seed=0)
-    streams = other.rng_state()
-    streams["kmeans"] = DeployerCore(manifest, scenario("exact", name), num_envs, seed=99).rng_state()[
-        "kmeans"
-    ]
-    other.load_rng_state(streams)
+    state, seed99 = (
+        other.snapshot(),
+        DeployerCore(manifest, scenario("exact", name), num_envs, seed=99).snapshot(),
+    )
+    other.restore(state | {k: v for k, v in seed99.items() if k.startswith("kmeans_")})  # other k-means seeds
     floor = episode_f1(other, actions)
     agree, noise = np.mean(np.isclose(inc, exact)), np.mean(np.isclose(floor, exact))
     # the mean absolute F1 differences are reported, not bounded: the incremental F1 runs higher

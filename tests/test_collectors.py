@@ -5,7 +5,7 @@ import pytest
 import torch
 from torchrl.envs.utils import step_mdp
 
-from agents.collectors import make_collector, seed_rollout
+from agents.collectors import make_collector
 from agents.evaluate import policy_net
 from agents.metrics import read_metrics
 from agents.ppo import make_actor
@@ -48,7 +48,7 @@ def test_environments_must_split_evenly(capsys):
 def test_workers_collect_with_the_weights_of_the_last_update(tmp_path):
     config = resolve_config(build_parser().parse_args(tiny(tmp_path)))
     actor = make_actor(1, DeployerEnv(1).action_spec.shape[-1], config.ppo)
-    collector = make_collector(config, DeployerEnv(1), actor, 32)
+    collector, _ = make_collector(config, DeployerEnv(1), actor, 32)
     try:
         batches = iter(collector)
         first = next(batches)
@@ -74,24 +74,26 @@ def test_two_collectors_train_reproducibly_and_resume(tmp_path):
     np.testing.assert_equal(rows, read_metrics(tmp_path / "b" / "metrics.csv"))
     config = resolve_config(build_parser().parse_args(tiny(tmp_path / "c")))
     assert train(config, tmp_path / "c", progress=False, stop_after=1)["update"] == 1
+    running = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=True)["in_flight"]
+    assert (running["episodes"]["slot"] > 0).all() and len(running["worker_torch_rng"]) == 2  # mid-episode
     resumed = train(config, tmp_path / "c", resume=True, progress=False)
     assert resumed["finished"] and resumed["update"] == 3
-    # every rollout is seeded from (seed, update): the resumed run is the uninterrupted one
+    # the running episodes and every worker's torch stream are checkpointed: the resumed run is
+    # the uninterrupted one
     np.testing.assert_equal(read_metrics(tmp_path / "c" / "metrics.csv"), rows)
 
 
 @pytest.mark.slow
 def test_workers_draw_their_own_policy_noise_and_count_their_steps(tmp_path):
-    """Each worker samples from its own torch stream (TorchRL re-seeds every worker's global
-    stream with the same seed; WorkerEnv re-seeds its own at the next reset), and every worker's
-    steps reach the trainer's shared counter (the progress bar)."""
+    """Each worker samples from its own torch stream (WorkerEnv seeds it from the run's seed and
+    its first environment), and every worker's steps reach the trainer's shared counter (the
+    progress bar)."""
     config = resolve_config(build_parser().parse_args(tiny(tmp_path)))
     counter = torch.zeros(1, dtype=torch.int64).share_memory_()
     env = DeployerEnv(1, step_counter=counter)
     actor = make_actor(1, env.action_spec.shape[-1], config.ppo)
-    collector = make_collector(config, env, actor, 16)
+    collector, _ = make_collector(config, env, actor, 16)
     try:
-        seed_rollout(collector, config, 0)
         batch = next(iter(collector))
     finally:
         collector.shutdown()

@@ -17,8 +17,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from agents.checkpoint import CHECKPOINT_FORMAT, CheckpointError, load_checkpoint
-from agents.config import PPOConfig
-from agents.metrics import read_metrics
+from agents.collectors import make_collector
+from agents.config import PPOConfig, make_run_config
+from agents.metrics import episode_stats, read_metrics
 from agents.ppo import (
     make_actor,
     make_advantage,
@@ -122,6 +123,45 @@ def test_value_target_at_the_slot_limit_bootstraps_only_when_truncated(labelling
         adv[t] = gae
     torch.testing.assert_close(td["advantage"][0, :, 0], adv, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(td["value_target"][0, -1, 0], r[-1] + bootstrap, rtol=1e-5, atol=1e-6)
+
+
+def test_an_episode_spanning_two_rollouts_is_one_episode():
+    """Episodes run on into the next rollout: its first step continues the slot count, the
+    metrics count the episode once, where it ends, with its whole return, and GAE bootstraps the
+    first rollout's last step from the critic instead of ending the episode there."""
+    config = make_run_config(num_envs=2, n_steps=3, batch_size=6, eval_envs=2)
+    env = DeployerEnv(2, seed=0)
+    torch.manual_seed(0)
+    actor, critic = make_actor(1, env.action_spec.shape[-1], config.ppo), make_critic(1, config.ppo)
+    collector, _ = make_collector(config, env, actor, 6 * 6)
+    try:
+        batches = [batch.clone() for batch in collector]
+    finally:
+        collector.shutdown()
+    steps = torch.cat(batches, dim=1)  # (2 environments, 18 steps)
+    done, reward = steps["next", "done"][..., 0], steps["next", "reward"][..., 0]
+    assert not done[:, :3].any() and done.any()  # no episode ends in the first rollout; some end later
+    for a, b in zip(batches, batches[1:]):  # a running episode's next step is its next slot
+        running = ~a["next", "done"][:, -1, 0]
+        assert torch.equal(b["observation"][running, 0], a["next", "observation"][running, -1])
+    ends = []  # (rollout, whole return) of every episode, from the steps strung together
+    for e in range(2):
+        start = 0
+        for t in torch.nonzero(done[e]).reshape(-1).tolist():
+            ends.append((t // 3, float(reward[e, start : t + 1].sum())))
+            start = t + 1
+    for k, batch in enumerate(batches):
+        mine = [r for rollout, r in ends if rollout == k]
+        stats = episode_stats(batch)
+        assert stats["episodes"] == len(mine)
+        if mine:
+            assert stats["mean_episode_reward"] == pytest.approx(np.mean(mine), rel=1e-5)
+    first = batches[0]
+    with torch.no_grad():
+        make_advantage(critic, config.ppo)(first)
+        bootstrap = critic(first["next"][:, -1].clone())["state_value"][..., 0]
+    expected = first["next", "reward"][:, -1, 0] + config.ppo.gamma * bootstrap
+    torch.testing.assert_close(first["value_target"][:, -1, 0], expected, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("bound", [0.7, None])
@@ -284,10 +324,10 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
     whole = train(config, tmp_path / "a", progress=False)
     part = train(config, tmp_path / "b", progress=False, stop_after=1)
     assert part == {"update": 1, "frames": 8, "finished": False}
+    running = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["in_flight"]["episodes"]
+    assert (running["slot"] > 0).all()  # stopped mid-episode: 4 slots of at most 10
     resumed = train(config, tmp_path / "b", resume=True, progress=False)
-    np.testing.assert_equal(
-        read_metrics(tmp_path / "a" / "metrics.csv"), read_metrics(tmp_path / "b" / "metrics.csv")
-    )
+    assert (tmp_path / "a" / "metrics.csv").read_text() == (tmp_path / "b" / "metrics.csv").read_text()
     np.testing.assert_equal(whole, resumed)
     for name in (
         "best_sequence.json",
@@ -358,6 +398,28 @@ def test_damaged_checkpoints_are_refused(tmp_path, capsys):
     (tmp_path / "checkpoint.pt").write_bytes(data[: len(data) // 2])
     assert main(tiny_args(tmp_path, ["--resume"])) == 2
     assert "truncated checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_checkpoint_with_damaged_running_episodes_is_refused(tmp_path, capsys):
+    """The running episodes are checked before anything is written: wrong shape, or missing, or
+    a checkpoint of the format before they were kept."""
+    config = resolve_config(build_parser().parse_args(tiny_args(tmp_path)))
+    train(config, tmp_path, progress=False, stop_after=1)
+    path = tmp_path / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    cases = [
+        ({**state, "in_flight": {**state["in_flight"], "episodes": {**state["in_flight"]["episodes"],
+          "slot": torch.zeros(3, dtype=torch.long)}}}, "damaged running episodes (slot is not a torch.int64"),
+        ({**state, "in_flight": None}, "damaged running episodes (no episodes"),
+        ({**state, "format": 3}, "written by an earlier version of the trainer (format 3"),
+    ]  # fmt: skip
+    before = (tmp_path / "metrics.csv").read_bytes()
+    for damaged, message in cases:
+        torch.save(damaged, path)
+        assert main(tiny_args(tmp_path, ["--resume"])) == 2
+        assert message in capsys.readouterr().err
+        assert (tmp_path / "metrics.csv").read_bytes() == before
 
 
 def test_a_scenario_can_unbound_the_log_std(tmp_path):

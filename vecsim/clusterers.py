@@ -37,6 +37,14 @@ class KMeansClusterer:
     def reset(self, envs: list[int]) -> None:
         """Environments ``envs`` start new episodes (nothing is carried between steps)."""
 
+    def carried(self, shape: tuple[int, int, int, int, int]) -> dict[str, torch.Tensor]:
+        """What is carried between steps, as tensors of fixed shapes for ``shape`` = (environments,
+        series, clusters, longest series, channels): nothing here."""
+        return {}
+
+    def carry(self, carried: dict[str, torch.Tensor]) -> None:
+        """Take up what ``carried`` returned."""
+
     def fit(self, series: torch.Tensor, n_clusters: int, random_states: list) -> SoftDTWKMeans:
         s = self.settings
         return SoftDTWKMeans(
@@ -63,6 +71,25 @@ class IncrementalClusterer(KMeansClusterer):
     def reset(self, envs: list[int]) -> None:
         for e in envs:
             self.state.pop(e, None)
+
+    def carried(self, shape: tuple[int, int, int, int, int]) -> dict[str, torch.Tensor]:
+        """Every environment's labels (E, N) and centers (E, k, T, d), zero-padded past their
+        ``length`` (E,) (0: nothing carried, the next step starts from scratch)."""
+        envs, n, k, longest, d = shape
+        labels = torch.zeros(envs, n, dtype=torch.long)
+        centers = torch.zeros(envs, k, longest, d, dtype=torch.float64)
+        length = torch.zeros(envs, dtype=torch.long)
+        for e, (lab, cen) in self.state.items():
+            labels[e], length[e] = lab, cen.shape[1]
+            centers[e, :, : cen.shape[1]] = cen
+        return {"labels": labels, "centers": centers, "length": length}
+
+    def carry(self, carried: dict[str, torch.Tensor]) -> None:
+        self.state = {
+            e: (carried["labels"][e].clone(), carried["centers"][e, :, :t].clone())
+            for e, t in enumerate(carried["length"].tolist())
+            if t > 0
+        }
 
     def labels(
         self, series: torch.Tensor, envs: list[int], n_clusters: int, random_states: list

@@ -65,6 +65,7 @@ class StepResult(NamedTuple):
     success: torch.Tensor
     terminated: torch.Tensor
     truncated: torch.Tensor
+    episode_return: torch.Tensor  # the reward summed since the episode's reset, this step included
 
 
 class BatchedSimulator:
@@ -85,11 +86,6 @@ class BatchedSimulator:
             plant, state, action[:, None, None, :], n_steps, sample_every, self.fused
         )
         return state, samples.omega, usage.thruster_on_time, usage.wheel_energy
-
-
-def _numpy_state(rs: np.random.RandomState) -> list:
-    name, keys, pos, has_gauss, cached = rs.get_state()
-    return [name, torch.as_tensor(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)]
 
 
 class DeployerCore:
@@ -166,42 +162,79 @@ class DeployerCore:
             clusterer = (IncrementalClusterer if clf.mode == "incremental" else KMeansClusterer)(clf)
         self.clusterer = clusterer
         self.first_env = int(first_env)
+        self.max_length = self.max_slots * self.samples_per_slot  # averaged samples in a full episode
         self.seed(seed)
+        self._no_episodes()
 
     # ------------------------------------------------------------------ seeding and reset
     def seed(self, seed: int) -> None:
-        """Re-seed every environment; the next reset of environment e starts its stream anew."""
+        """Re-seed every environment's random streams (noise and k-means); running episodes go on
+        with the new streams, and the next reset of environment e draws from them."""
         self._seed = int(seed)
         ids = range(self.first_env, self.first_env + self.num_envs)
         self._generators = [torch.Generator().manual_seed(self._seed * 100_003 + e) for e in ids]
         self._kmeans_streams = [np.random.RandomState([self._seed, e]) for e in ids]
+
+    def _no_episodes(self) -> None:
+        """Placeholder state of the right shapes; every environment must be reset before a step."""
         shape = (self.num_envs, self.n_configs, self.n_real)
         self.realisation = draw_realisation(self.manifest, shape, None, device=self.device)
         self.plant = Plant.build(self.manifest, self._inertia, self.realisation)
         self.state = initial_state(self.plant, torch.zeros(3, dtype=torch.float64))
-        total = self.max_slots * self.samples_per_slot
-        self.response = torch.zeros(*shape, total, 3, dtype=torch.float64)  # averaged, rad/s, CPU
+        self.response = torch.zeros(*shape, self.max_length, 3, dtype=torch.float64)  # averaged, rad/s, CPU
         self.slot = torch.zeros(self.num_envs, dtype=torch.long)
+        self.episode_return = torch.zeros(self.num_envs, dtype=torch.float64)
         self.needs_reset = torch.ones(self.num_envs, dtype=torch.bool)
 
-    def rng_state(self) -> dict:
-        """Every environment's random streams: ``noise`` (torch generator states) and ``kmeans``
-        (numpy RandomState states as tensors and numbers), loadable with ``weights_only=True``."""
-        return {
-            "noise": [g.get_state() for g in self._generators],
-            "kmeans": [_numpy_state(rs) for rs in self._kmeans_streams],
-        }
+    # ------------------------------------------------------------------ in-flight episodes
+    def snapshot(self) -> dict[str, torch.Tensor]:
+        """What the running episodes and the random streams hold, as CPU tensors of fixed shapes
+        with the environments first (E, ...): ``restore`` carries the episodes on exactly (a
+        checkpoint between rollouts, a collector worker's mirror). Tensors may be the live ones."""
+        out = {f"realisation.{n}": getattr(self.realisation, n) for n in Realisation.__dataclass_fields__}
+        out.update({f"state.{n}": getattr(self.state, n) for n in State._fields})
+        out.update(response=self.response, slot=self.slot, episode_return=self.episode_return,
+                   needs_reset=self.needs_reset)  # fmt: skip
+        shape = (self.num_envs, self.n_configs * self.n_real, self.n_configs, self.max_length, 3)
+        out.update({f"clusterer.{k}": v for k, v in self.clusterer.carried(shape).items()})
+        out["noise_rng"] = torch.stack([g.get_state() for g in self._generators])
+        kmeans = [rs.get_state() for rs in self._kmeans_streams]  # (name, keys, pos, has_gauss, cached)
+        out["kmeans_keys"] = torch.as_tensor(np.stack([k[1] for k in kmeans]).astype(np.int64))
+        out["kmeans_pos"] = torch.tensor([k[2] for k in kmeans], dtype=torch.long)
+        out["kmeans_has_gauss"] = torch.tensor([k[3] for k in kmeans], dtype=torch.long)
+        out["kmeans_cached"] = torch.tensor([k[4] for k in kmeans], dtype=torch.float64)
+        return {k: v.detach().cpu() for k, v in out.items()}
 
-    def load_rng_state(self, state: dict) -> None:
-        """Restore what ``rng_state`` returned (for the same number of environments)."""
-        if len(state["noise"]) != self.num_envs or len(state["kmeans"]) != self.num_envs:
-            raise ValueError(
-                f"random streams of {len(state['noise'])} environments cannot be loaded into {self.num_envs}"
-            )
-        for g, s in zip(self._generators, state["noise"]):
-            g.set_state(s)
-        for rs, (name, keys, pos, has_gauss, cached) in zip(self._kmeans_streams, state["kmeans"]):
-            rs.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+    def restore(self, snapshot: dict[str, torch.Tensor]) -> None:
+        """Carry on the episodes and streams of ``snapshot`` (what ``snapshot`` returned, for the same
+        manifest, scenario and number of environments); ValueError names what does not fit."""
+        mine = self.snapshot()
+        if set(snapshot) != set(mine):
+            raise ValueError(f"episode state has entries {sorted(snapshot)}, expected {sorted(mine)}")
+        for name, value in snapshot.items():
+            if tuple(value.shape) != tuple(mine[name].shape) or value.dtype != mine[name].dtype:
+                raise ValueError(
+                    f"episode state {name}: {value.dtype} {tuple(value.shape)}, expected "
+                    f"{mine[name].dtype} {tuple(mine[name].shape)}"
+                )
+        snapshot = {k: v.clone() for k, v in snapshot.items()}  # never alias the caller's tensors
+        on = dict(device=self.device)
+        self.realisation = Realisation(
+            **{n: snapshot[f"realisation.{n}"].to(**on) for n in Realisation.__dataclass_fields__}
+        )
+        self.plant = dataclasses.replace(self.plant, realisation=self.realisation)
+        self.state = State(*(snapshot[f"state.{n}"].to(**on) for n in State._fields))
+        self.response, self.slot = snapshot["response"], snapshot["slot"]
+        self.episode_return, self.needs_reset = snapshot["episode_return"], snapshot["needs_reset"]
+        self.clusterer.carry(
+            {k.split(".", 1)[1]: v for k, v in snapshot.items() if k.startswith("clusterer.")}
+        )
+        for g, state in zip(self._generators, snapshot["noise_rng"]):
+            g.set_state(state.clone())  # a row of its own: set_state crashes on a view at an offset
+        for e, rs in enumerate(self._kmeans_streams):
+            keys = snapshot["kmeans_keys"][e].numpy().astype(np.uint32)
+            pos, gauss = int(snapshot["kmeans_pos"][e]), int(snapshot["kmeans_has_gauss"][e])
+            rs.set_state(("MT19937", keys, pos, gauss, float(snapshot["kmeans_cached"][e])))
 
     def reset(self, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Start new episodes in the environments of ``mask`` (E,) bool (all when None); returns
@@ -232,6 +265,7 @@ class DeployerCore:
                 *(torch.where(self._env_mask(index, s), n, s) for s, n in zip(self.state, start))
             )
             self.slot[mask] = 0
+            self.episode_return[mask] = 0.0
             self.response[mask] = 0.0
             self.needs_reset[mask] = False
             self.simulator.reset(self.plant, envs)
@@ -280,9 +314,10 @@ class DeployerCore:
         else:
             terminated, truncated = rate_exceeded | success, at_limit & ~(rate_exceeded | success)
         self.needs_reset |= terminated | truncated
+        self.episode_return += reward
         return StepResult(
             self.observation(), reward, f1, thruster_cost, wheel_cost, rate_exceeded, success, terminated,
-            truncated,
+            truncated, self.episode_return.clone(),
         )  # fmt: skip
 
     def advance(self, action: torch.Tensor):

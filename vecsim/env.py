@@ -9,11 +9,15 @@ Spec (paper 2.7 and 3.1; the physics and the reward are in ``vecsim/core.py``):
 * action (E, N + M + 3) float32: thruster duties in [0, 1], wheel voltages and magnetorquer dipoles
   in [-1, 1] (times the supply voltage and the maximum dipole); clipped inside the environment;
 * reward (E, 1) float32: paper Eq. 11; its terms ``f1``, ``thruster_cost`` and ``wheel_cost``
-  (E, 1) ride along with the observation so that they can be logged (``C_t`` is 1 per step);
+  (E, 1) ride along with the observation so that they can be logged (``C_t`` is 1 per step), as
+  does ``episode_return`` (E, 1), the reward summed since the episode began, so that an episode's
+  return is known where it ends even when it began in an earlier rollout;
 * done, terminated, truncated (E, 1) bool: see ``vecsim.core``; the scenario's
   ``episode.labelling`` says which convention a run uses.
 
 Partial resets: ``reset`` with a ``"_reset"`` mask restarts only those environments.
+``restore(snapshot)`` carries on episodes saved by ``DeployerCore.snapshot``: the next full reset
+(a new collector's first) keeps them instead of starting new ones.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from vecsim.core import DeployerCore
 from vecsim.manifest import Manifest, load_manifest
 from vecsim.scenario import Scenario, load_scenario
 
-TERMS = ("f1", "thruster_cost", "wheel_cost")
+LOGGED = ("f1", "thruster_cost", "wheel_cost", "episode_return")
 
 
 class DeployerEnv(EnvBase):
@@ -59,12 +63,13 @@ class DeployerEnv(EnvBase):
             simulator=simulator, clusterer=clusterer,
         )  # fmt: skip
         self.step_counter = step_counter
+        self._keep_episodes = False
         shape = (num_envs, 1)
         low, high = self.core.low.cpu(), self.core.high.cpu()
         n_act = low.numel()
         self.observation_spec = Composite(
             observation=Bounded(low=0.0, high=float(self.core.max_slots), shape=shape, dtype=torch.float32),
-            **{term: Unbounded(shape=shape, dtype=torch.float32) for term in TERMS},
+            **{term: Unbounded(shape=shape, dtype=torch.float32) for term in LOGGED},
             shape=(num_envs,),
         )
         self.action_spec = Bounded(
@@ -81,14 +86,24 @@ class DeployerEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1)
+        if mask is None and self._keep_episodes:  # restored episodes go on; ended ones restart
+            self._keep_episodes, mask = False, self.core.needs_reset.clone()
         obs = self.core.reset(mask)
         zeros = torch.zeros(self.batch_size + (1,), dtype=torch.float32)
         flags = torch.zeros(self.batch_size + (1,), dtype=torch.bool)
+        logged = {t: zeros.clone() for t in LOGGED}
+        logged["episode_return"] = self.core.episode_return[:, None].to(torch.float32)
         return TensorDict(
-            {"observation": obs[:, None], **{t: zeros.clone() for t in TERMS}, "done": flags,
-             "terminated": flags.clone(), "truncated": flags.clone()},
+            {"observation": obs[:, None], **logged, "done": flags, "terminated": flags.clone(),
+             "truncated": flags.clone()},
             batch_size=self.batch_size, device=self.device,
         )  # fmt: skip
+
+    def restore(self, snapshot: dict[str, torch.Tensor]) -> None:
+        """Carry on the episodes of ``snapshot`` (``DeployerCore.snapshot``): the next full reset
+        keeps them (module docstring)."""
+        self.core.restore(snapshot)
+        self._keep_episodes = True
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         r = self.core.step(tensordict.get("action"))
@@ -99,7 +114,7 @@ class DeployerEnv(EnvBase):
             {
                 "observation": r.observation[:, None].to(**column),
                 "reward": r.reward[:, None].to(**column),
-                **{t: getattr(r, t)[:, None].to(**column) for t in TERMS},
+                **{t: getattr(r, t)[:, None].to(**column) for t in LOGGED},
                 "done": (r.terminated | r.truncated)[:, None].to(self.device),
                 "terminated": r.terminated[:, None].to(self.device),
                 "truncated": r.truncated[:, None].to(self.device),

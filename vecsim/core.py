@@ -82,9 +82,10 @@ class BatchedSimulator:
         """Hold ``action`` (E, A) for ``n_steps`` steps on every spacecraft (E, C, R). Returns the
         new state, the true rates at the gyro samples (E, C, R, n, 3) rad/s, the thruster on-time
         (E, C, R, N) s and the wheel energy (E, C, R, M) J."""
-        state, samples, usage = run_slot(
-            plant, state, action[:, None, None, :], n_steps, sample_every, self.fused
-        )
+        with torch.no_grad():  # as under a collector: one compiled graph, not one per grad mode
+            state, samples, usage = run_slot(
+                plant, state, action[:, None, None, :], n_steps, sample_every, self.fused
+            )
         return state, samples.omega, usage.thruster_on_time, usage.wheel_energy
 
 

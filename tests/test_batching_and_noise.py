@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from vecsim.dynamics import Plant, initial_state
+from vecsim.manifest import load_manifest
 from vecsim.noise import Realisation, draw_realisation, measure_rates, scale_noise
 from vecsim.rollout import run_sequence
 from vecsim.sequence import parse_sequence
@@ -28,8 +29,9 @@ def mixed_sequence(manifest):
 
 
 def plant_for(manifest, stages, realisation, dtype=F64, device=None):
-    inertia = torch.stack([torch.as_tensor(manifest.configuration(s).massprops.inertia) for s in stages])
-    return Plant.build(manifest, inertia.to(dtype=dtype, device=device), realisation)
+    props = [manifest.configuration(s).massprops for s in stages]
+    inertia, com = (torch.stack([torch.as_tensor(getattr(p, k)) for p in props]) for k in ("inertia", "com"))
+    return Plant.build(manifest, inertia.to(dtype=dtype, device=device), realisation, com=com)
 
 
 def test_batch_equals_single_calls_to_the_last_bit(deployer):
@@ -123,16 +125,19 @@ def test_cuda_matches_cpu(deployer):
     np.testing.assert_allclose(gpu["omega_true"], cpu["omega_true"], rtol=1e-12, atol=1e-15)
 
 
-def test_fused_step_equals_the_eager_step_to_round_off(deployer):
+@pytest.mark.parametrize("name", ["deployer", "deployer6-single"])
+def test_fused_step_equals_the_eager_step_to_round_off(name):
     """The compiled step (torch.compile) runs the same equations: same rates to 1e-12, whatever
-    the batch, and the same numbers again for the same seed."""
+    the batch, and the same numbers again for the same seed; also with thrusters given by
+    position, whose torque matrix is per spacecraft."""
     from vecsim.rollout import run_slot
 
+    manifest = load_manifest(name)
     g = torch.Generator().manual_seed(3)
     action = torch.rand(13, generator=g, dtype=F64)
     for batch in (2, 7):
-        realisation = draw_realisation(deployer, (batch,), torch.Generator().manual_seed(batch))
-        plant = plant_for(deployer, [k % 3 for k in range(batch)], realisation)
+        realisation = draw_realisation(manifest, (batch,), torch.Generator().manual_seed(batch))
+        plant = plant_for(manifest, [k % 3 for k in range(batch)], realisation)
         state = initial_state(plant, realisation.omega0)
         eager = run_slot(plant, state, action, 20, 1)
         fused = run_slot(plant, state, action, 20, 1, fused=True)

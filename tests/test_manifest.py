@@ -2,14 +2,23 @@
 
 import math
 
+import numpy as np
 import pytest
+import torch
 
+from vecsim.dynamics import Plant
 from vecsim.manifest import ManifestError, load_manifest
+from vecsim.noise import draw_realisation
 
 
 def test_shipped_manifests(deployer):
-    six = load_manifest("deployer6")
+    six, single = load_manifest("deployer6"), load_manifest("deployer6-single")
     assert len(deployer.configurations) == 3 and len(six.configurations) == 7
+    assert len(single.configurations) == 7 and single.n_thrusters == 6 and single.thrusters.torque is None
+    # about the empty bus's centre the single thrusters give the couples of deployer6, in another order
+    about_bus = single.thrusters.torque_about(single.configurations[6].massprops.com)
+    columns = lambda torque: sorted(map(tuple, np.round(torque.T, 9) + 0.0))  # noqa: E731
+    assert columns(about_bus) == columns(six.thrusters.torque)
     assert deployer.n_thrusters == 6 and deployer.n_wheels == 4
     assert deployer.simulation.rate_limit == pytest.approx(math.radians(5.0))
     assert six.configurations[6].massprops.mass == 10000.0
@@ -61,11 +70,71 @@ def _drop(path):
         (_set(("thrusters", "pwm_frequency"), 20.0), r"longer than the PWM period"),
         (_set(("payloads", "P1", "size"), [1.0, 1.0]), r"payloads\.P1\.size must be 3 numbers"),
         (_set(("wheels", "rotor_inertia"), 1.0e5), r"inertia minus the wheels' spin-axis inertia"),
+        (_drop(("thrusters", "torque")), r"needs either thrusters\.torque or thrusters\.positions"),
+        (_set(("thrusters", "positions"), [[0.0, 0.0, 1.0]]), r"not both and not neither"),
     ],
 )
 def test_bad_manifest_names_the_key(edited, change, message):
     with pytest.raises(ManifestError, match=message):
         edited(change)
+
+
+def _single_thrusters(positions, forces):
+    def change(data):
+        data["thrusters"].pop("torque")
+        data["thrusters"].update({"positions": positions, "forces": forces})
+
+    return change
+
+
+@pytest.mark.parametrize(
+    "positions, forces, message",
+    [
+        ([[0.0, 0.0, 1.0]], None, r"thrusters given by position also need thrusters\.forces"),
+        ([[0.0, 0.0, 1.0]], [[0.0, 1.0, 0.0]] * 2, r"positions gives 1 thrusters and thrusters\.forces 2"),
+        ([[0.0, 1.0]], [[0.0, 1.0]], r"thrusters\.positions must be a list of 3-vectors"),
+        ([[0.0, 0.0, 1.0]], [[0.0, 0.0, 0.0]], r"thrusters\.forces of thruster 0 is zero"),
+    ],
+)  # fmt: skip
+def test_bad_thruster_geometry_names_the_key(edited, positions, forces, message):
+    def change(data):
+        _single_thrusters(positions, [] if forces is None else forces)(data)
+        if forces is None:
+            data["thrusters"].pop("forces")
+
+    with pytest.raises(ManifestError, match=message):
+        edited(change)
+
+
+def test_a_thruster_given_by_position_turns_about_the_centre_of_mass(edited):
+    """Torque (r - com) x F, by hand, for two centres of mass: one 10 N thruster 4.5 m aft of the
+    structural origin firing along +z, and a roll thruster on the rim firing along -y."""
+    manifest = edited(
+        _single_thrusters([[-4.5, 0.0, 0.0], [0.0, 0.0, 1.83]], [[0.0, 0.0, 10.0], [0.0, -10.0, 0.0]])
+    )
+    assert manifest.n_thrusters == 2 and manifest.thrusters.torque is None
+    for com in ([0.0, 0.0, 0.0], [0.6, 0.1, -0.2]):
+        cx, cy, cz = com
+        # (x, y, z) x (0, 0, 10) = (10 y, -10 x, 0); (x, y, z) x (0, -10, 0) = (10 z, 0, -10 x)
+        expected = [[10 * (0.0 - cy), -10 * (-4.5 - cx), 0.0], [10 * (1.83 - cz), 0.0, -10 * (0.0 - cx)]]
+        np.testing.assert_allclose(manifest.thrusters.torque_about(com).T, expected, atol=1e-12)
+    # every configuration's centre of mass: the plant's per-spacecraft matrix is the same product
+    coms = np.stack([c.massprops.com for c in manifest.configurations])
+    inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in manifest.configurations])
+    realisation = draw_realisation(manifest, (len(coms),), None)
+    plant = Plant.build(manifest, inertia, realisation, com=torch.as_tensor(coms))
+    for k, com in enumerate(coms):
+        expected = manifest.thrusters.torque_about(com)
+        np.testing.assert_allclose(plant.thruster_matrix[k].numpy(), expected, atol=1e-12)
+    assert not np.allclose(plant.thruster_matrix[0].numpy(), plant.thruster_matrix[-1].numpy())  # a cue
+    with pytest.raises(ValueError, match="need the centres of mass"):
+        Plant.build(manifest, inertia, realisation)
+
+
+def test_couples_ignore_the_centre_of_mass(deployer):
+    """A torque-matrix manifest: the same torques about any centre of mass, as before."""
+    for com in ([0.0, 0.0, 0.0], [1.0, -2.0, 3.0]):
+        np.testing.assert_array_equal(deployer.thrusters.torque_about(com), deployer.thrusters.torque)
 
 
 def test_explicit_configuration_sets(edited):

@@ -77,6 +77,7 @@ def thruster_about(manifest, direction: str) -> int:
         raise ValueError(f"direction must be one of +x, -x, +y, -y, +z, -z, got {direction!r}")
     unit = np.zeros(3)
     unit[AXES.index(direction[1])] = 1.0 if direction[0] == "+" else -1.0
-    torque = np.asarray(manifest.thrusters.torque)  # (3, N) N m
+    # (3, N) N m; thrusters given by position: about the first configuration's centre of mass
+    torque = manifest.thrusters.torque_about(manifest.configurations[0].massprops.com)
     cosine = (unit @ torque) / np.maximum(np.linalg.norm(torque, axis=0), 1e-300)
     return int(np.argmax(cosine))

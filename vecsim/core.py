@@ -150,6 +150,8 @@ class DeployerCore:
         shape = (num_envs, self.n_configs, self.n_real)
         inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in self.configurations])
         self._inertia = inertia[None, :, None].expand(*shape, 3, 3).to(self.device)
+        com = torch.stack([torch.as_tensor(c.massprops.com) for c in self.configurations])
+        self._com = com[None, :, None].expand(*shape, 3).to(self.device)  # m, for thrusters given by position
         # the true configuration (C * R,) of each series of an environment
         self.truth = np.repeat(np.arange(self.n_configs), self.n_real)
         wheels = manifest.wheels
@@ -180,7 +182,7 @@ class DeployerCore:
         """Placeholder state of the right shapes; every environment must be reset before a step."""
         shape = (self.num_envs, self.n_configs, self.n_real)
         self.realisation = draw_realisation(self.manifest, shape, None, device=self.device)
-        self.plant = Plant.build(self.manifest, self._inertia, self.realisation)
+        self.plant = Plant.build(self.manifest, self._inertia, self.realisation, com=self._com)
         self.state = initial_state(self.plant, torch.zeros(3, dtype=torch.float64))
         self.response = torch.zeros(*shape, self.max_length, 3, dtype=torch.float64)  # averaged, rad/s, CPU
         self.slot = torch.zeros(self.num_envs, dtype=torch.long)

@@ -87,6 +87,20 @@ class State(NamedTuple):
     valve: torch.Tensor
 
 
+def thruster_torques(thrusters, com: torch.Tensor | None, dtype, device) -> torch.Tensor:
+    """Full-output torques: (3, N) N m for pure couples, else (*S, 3, N) about ``com`` (*S, 3) m
+    (``vecsim.manifest.Thrusters``)."""
+    if thrusters.torque is not None:
+        return torch.as_tensor(thrusters.torque, dtype=dtype, device=device)
+    if com is None:
+        raise ValueError("thrusters given by position need the centres of mass (com) of the spacecraft")
+    com = torch.as_tensor(com, dtype=dtype, device=device)
+    positions = torch.as_tensor(thrusters.positions, dtype=dtype, device=device)
+    forces = torch.as_tensor(thrusters.forces, dtype=dtype, device=device)
+    arms = positions - com[..., None, :]  # (*S, N, 3)
+    return torch.linalg.cross(arms, forces.expand_as(arms)).transpose(-1, -2)
+
+
 @dataclass(frozen=True)
 class Plant:
     """Everything the step needs that does not change during a run.
@@ -99,7 +113,7 @@ class Plant:
     inertia: torch.Tensor
     inertia_eff_inv: torch.Tensor
     realisation: Realisation
-    thruster_matrix: torch.Tensor  # (3, N) N m at full output
+    thruster_matrix: torch.Tensor  # (3, N) or per spacecraft (*S, 3, N) N m at full output
     pwm_period: float  # s
     valve_time_constant: float  # s
     min_on_time: float  # s
@@ -117,7 +131,7 @@ class Plant:
 
     @property
     def n_thrusters(self) -> int:
-        return self.thruster_matrix.shape[1]
+        return self.thruster_matrix.shape[-1]
 
     @property
     def n_wheels(self) -> int:
@@ -138,8 +152,11 @@ class Plant:
         inertia: torch.Tensor,
         realisation: Realisation,
         dt: float | None = None,
+        com: torch.Tensor | None = None,
     ) -> Plant:
-        """A plant for spacecraft of locked-wheel ``inertia`` (*S, 3, 3); dtype and device follow it."""
+        """A plant for spacecraft of locked-wheel ``inertia`` (*S, 3, 3) about their centres of
+        mass ``com`` (*S, 3) m in structural axes, which thrusters given by position need (their
+        torque is (position - com) x force); dtype and device follow ``inertia``."""
         dtype, device = inertia.dtype, inertia.device
         wheels, thr, mtq = manifest.wheels, manifest.thrusters, manifest.magnetorquers
         dt = manifest.simulation.dt if dt is None else dt
@@ -151,7 +168,7 @@ class Plant:
             inertia=inertia,
             inertia_eff_inv=torch.linalg.inv(inertia - spin),
             realisation=realisation,
-            thruster_matrix=torch.as_tensor(thr.torque, dtype=dtype, device=device),
+            thruster_matrix=thruster_torques(thr, com, dtype, device),
             pwm_period=1.0 / thr.pwm_frequency,
             valve_time_constant=thr.valve_time_constant,
             min_on_time=thr.min_on_time,

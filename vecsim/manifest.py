@@ -42,7 +42,9 @@ SCHEMA = {
         "rate_limit": ("float", math.radians(5.0)),
     },
     "thrusters": {
-        "torque": ("matrix", REQUIRED),
+        "torque": ("matrix", None),  # or positions and forces (Thrusters)
+        "positions": ("matrix", None),
+        "forces": ("matrix", None),
         "pwm_frequency": ("float", 2.0),
         "valve_time_constant": ("float", 0.02),
         "min_on_time": ("float", 0.02),
@@ -91,14 +93,34 @@ OPTIONAL_SECTIONS = {"noise", "simulation"}
 
 @dataclass(frozen=True)
 class Thrusters:
-    """``torque`` (3, N) N m of each thruster at full output about the centre of mass (pure
-    couples); PWM at ``pwm_frequency`` Hz; first-order valve of ``valve_time_constant`` s; pulses
-    shorter than ``min_on_time`` s are not fired."""
+    """The thrusters, given one of two ways: ``torque`` (3, N) N m of each at full output (pure
+    couples, the same about any centre of mass: paper Eq. 7), or each thruster's nozzle
+    ``positions`` (N, 3) m and full-output ``forces`` (N, 3) N in structural axes, whose torque is
+    taken about the configuration's centre of mass (``torque_about``), so that a release, which
+    moves the centre of mass, also changes what the thrusters do. The net force of single
+    thrusters moves the centre of mass, which the attitude model leaves out. PWM at
+    ``pwm_frequency`` Hz; first-order valve of ``valve_time_constant`` s; pulses shorter than
+    ``min_on_time`` s are not fired."""
 
-    torque: np.ndarray
+    torque: np.ndarray | None
+    positions: np.ndarray | None
+    forces: np.ndarray | None
     pwm_frequency: float
     valve_time_constant: float
     min_on_time: float
+
+    @property
+    def count(self) -> int:
+        return self.torque.shape[1] if self.torque is not None else self.forces.shape[0]
+
+    def torque_about(self, com) -> np.ndarray:
+        """Full-output torques (3, N) N m about the centre of mass ``com`` (3,) m: ``torque``, or
+        (position - com) x force."""
+        if self.torque is not None:
+            return self.torque
+        if com is None:
+            raise ValueError("thrusters given by position need a centre of mass to take their torque about")
+        return np.cross(self.positions - np.asarray(com, dtype=float), self.forces).T
 
 
 @dataclass(frozen=True)
@@ -175,7 +197,7 @@ class Manifest:
 
     @property
     def n_thrusters(self) -> int:
-        return self.thrusters.torque.shape[1]
+        return self.thrusters.count
 
     @property
     def n_wheels(self) -> int:
@@ -328,11 +350,7 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
     configs = _configurations(source, bus, payloads, data["deployment"])
 
     thr = sections["thrusters"]
-    if thr["torque"].shape[0] != 3:
-        raise ManifestError(
-            f"{source}: thrusters.torque must have 3 rows (x, y, z) and one column per thruster, "
-            f"got shape {thr['torque'].shape}"
-        )
+    _check_thrusters(source, thr)
     _positive(source, "thrusters.pwm_frequency", thr["pwm_frequency"])
     _positive(source, "thrusters.valve_time_constant", thr["valve_time_constant"], allow_zero=True)
     _positive(source, "thrusters.min_on_time", thr["min_on_time"], allow_zero=True)
@@ -395,6 +413,40 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
         noise=Noise(**sections["noise"]),
         simulation=Simulation(**sim),
     )
+
+
+def _check_thrusters(source: str, thr: dict) -> None:
+    """Exactly one of thrusters.torque (3, N) and thrusters.positions with thrusters.forces (N, 3)."""
+    geometry = [thr["positions"] is not None, thr["forces"] is not None]
+    if (thr["torque"] is not None) == any(geometry):
+        raise ManifestError(
+            f"{source}: [thrusters] needs either thrusters.torque or thrusters.positions with "
+            "thrusters.forces, not both and not neither"
+        )
+    if thr["torque"] is not None:
+        if thr["torque"].shape[0] != 3:
+            raise ManifestError(
+                f"{source}: thrusters.torque must have 3 rows (x, y, z) and one column per thruster, "
+                f"got shape {thr['torque'].shape}"
+            )
+        return
+    if not all(geometry):
+        missing = "thrusters.forces" if geometry[0] else "thrusters.positions"
+        raise ManifestError(f"{source}: thrusters given by position also need {missing}")
+    for key in ("positions", "forces"):
+        if thr[key].shape[1] != 3:
+            raise ManifestError(
+                f"{source}: thrusters.{key} must be a list of 3-vectors, one per thruster, got shape "
+                f"{thr[key].shape}"
+            )
+    if thr["positions"].shape != thr["forces"].shape:
+        raise ManifestError(
+            f"{source}: thrusters.positions gives {len(thr['positions'])} thrusters and thrusters.forces "
+            f"{len(thr['forces'])}"
+        )
+    weak = np.nonzero(np.linalg.norm(thr["forces"], axis=1) == 0.0)[0]
+    if len(weak):
+        raise ManifestError(f"{source}: thrusters.forces of thruster {int(weak[0])} is zero")
 
 
 def steps_in(duration: float, dt: float) -> int | None:

@@ -46,7 +46,8 @@ def simulate(
     generator = torch.Generator().manual_seed(seed) if noise else None
     realisation = draw_realisation(manifest, (realisations,), generator, dtype=dtype, device=device)
     inertia = torch.as_tensor(config.massprops.inertia, dtype=dtype, device=device)
-    plant = Plant.build(manifest, inertia.expand(realisations, 3, 3), realisation)
+    com = torch.as_tensor(config.massprops.com, dtype=dtype, device=device).expand(realisations, 3)
+    plant = Plant.build(manifest, inertia.expand(realisations, 3, 3), realisation, com=com)
     rate0 = realisation.omega0 if omega0 is None else torch.as_tensor(omega0, dtype=dtype, device=device)
     state = initial_state(plant, rate0)
     actions = torch.as_tensor(sequence.actions, dtype=dtype, device=device)

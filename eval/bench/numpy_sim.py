@@ -48,15 +48,17 @@ class NumpySpacecraft:
     """One spacecraft of ``manifest`` with locked-wheel ``inertia`` (3, 3) and its actuation errors.
 
     ``thruster_scale`` (N,), ``wheel_voltage_scale`` (M,), ``dipole_scale`` (3,),
-    ``disturbance_torque`` (3,) N m: as ``vecsim.noise.Realisation`` for one spacecraft.
+    ``disturbance_torque`` (3,) N m: as ``vecsim.noise.Realisation`` for one spacecraft. ``com``
+    (3,) m: its centre of mass, for thrusters given by position.
     """
 
     def __init__(
-        self, manifest, inertia, thruster_scale, wheel_voltage_scale, dipole_scale, disturbance_torque
-    ):
+        self, manifest, inertia, thruster_scale, wheel_voltage_scale, dipole_scale, disturbance_torque,
+        com=None,
+    ):  # fmt: skip
         thr, whl = manifest.thrusters, manifest.wheels
         self.dt = manifest.simulation.dt
-        self.A = np.asarray(thr.torque)
+        self.A = np.asarray(thr.torque_about(com))
         self.period = 1.0 / thr.pwm_frequency
         self.tau = thr.valve_time_constant
         self.min_on = thr.min_on_time

@@ -45,6 +45,8 @@ def save_checkpoint(
         **networks,
         "best": best,
         "torch_rng": torch.get_rng_state(),
+        # the policy samples on the GPU with --device cuda
+        "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
         "in_flight": in_flight,
     }
     tmp = path.with_suffix(".tmp")
@@ -98,5 +100,7 @@ def load_checkpoint(path: Path, config: RunConfig) -> dict:
 
 
 def restore_rng(state: dict) -> None:
-    """Torch's random state, from a checkpoint."""
+    """Torch's random states (CPU, and CUDA where the run used it), from a checkpoint."""
     torch.set_rng_state(state["torch_rng"])
+    if state.get("cuda_rng") and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda_rng"])

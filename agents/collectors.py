@@ -16,7 +16,8 @@ run never interrupted.
 
 Seeding: environment e draws from streams seeded from (seed, e), wherever it runs; worker k seeds
 its torch stream from (seed, its first environment). The numbers of ``--num-collectors 1`` and N
-differ, as the actions of N workers come from N streams.
+differ, as the actions of N workers come from N streams. The mirror holds a worker's CPU torch
+stream: with ``--device cuda`` and workers, a resumed run's actions come from fresh GPU streams.
 """
 
 from __future__ import annotations
@@ -91,7 +92,12 @@ class InFlight:
                 raise ValueError(f"{name} is not a {like.dtype} tensor of shape {want}")
         workers = in_flight["worker_torch_rng"]
         wanted = 0 if config.num_collectors == 1 else config.num_collectors
-        if not isinstance(workers, list) or len(workers) != wanted:
+        like = torch.get_rng_state()
+        if (
+            not isinstance(workers, list) or len(workers) != wanted
+            or not all(isinstance(w, torch.Tensor) and w.dtype == like.dtype and w.shape == like.shape
+                       for w in workers)
+        ):  # fmt: skip
             raise ValueError(f"worker_torch_rng holds {workers!r:.60}, expected {wanted} torch states")
 
     def read(self) -> dict:

@@ -5,8 +5,9 @@ When that is inside a guard of a ``torch.compile``'d function (the fused simulat
 its guards on every call), torch treats the exception as a failed guard and drops it, and the run
 goes on as if nothing had been pressed. ``reliable_interrupt`` therefore keeps raising: after the
 first Ctrl-C, a thread interrupts the main thread again every ``retry_s`` seconds until the loop
-says it has caught one (``caught``). Outside the main thread it does nothing (signal handlers
-live there only).
+calls ``caught()``, which it does first thing on the way out, so that cleanup runs undisturbed
+(and further Ctrl-C is ignored until the block ends). Outside the main thread it does nothing
+(signal handlers live there only).
 """
 
 from __future__ import annotations
@@ -18,34 +19,28 @@ import threading
 
 
 class _Pending:
-    """The state shared by the SIGINT handler, the retrying thread and the loop."""
+    """The state shared by the SIGINT handler (main thread), the retrying thread and the loop."""
 
     def __init__(self, retry_s: float):
-        self.retry_s = retry_s
-        self.lock = threading.Lock()
-        self.pending = False
+        self.pressed = False  # written by the handler only, in the main thread
         self.done = threading.Event()
+        self.retry_s = retry_s
 
     def handler(self, signum, frame) -> None:
         if self.done.is_set():
             return  # a retry that fired just as the loop caught its interrupt
-        with self.lock:
-            first, self.pending = not self.pending, True
-        if first:
-            threading.Thread(target=self._retry, daemon=True).start()
+        self.pressed = True
         raise KeyboardInterrupt
 
-    def _retry(self) -> None:
+    def retry(self) -> None:
         while not self.done.wait(self.retry_s):
-            with self.lock:
-                if self.pending:
-                    _thread.interrupt_main(signal.SIGINT)
+            if self.pressed:
+                _thread.interrupt_main(signal.SIGINT)
 
-    def caught(self) -> None:
-        """The loop has its KeyboardInterrupt: stop raising more."""
-        with self.lock:
-            self.pending = False
-            self.done.set()
+    def caught(self) -> bool:
+        """Stop raising; whether Ctrl-C was pressed within the block."""
+        self.done.set()
+        return self.pressed
 
 
 @contextlib.contextmanager
@@ -57,6 +52,7 @@ def reliable_interrupt(retry_s: float = 0.5):
         yield state
         return
     previous = signal.signal(signal.SIGINT, state.handler)
+    threading.Thread(target=state.retry, daemon=True).start()
     try:
         yield state
     finally:

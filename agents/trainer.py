@@ -256,14 +256,19 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                     if on_update is not None and on_update(update, frames, policy_net(actor)):
                         break
             except KeyboardInterrupt:
-                interrupt.caught()
-                raise TrainingInterrupted(update, checkpointed) from None
+                pass  # Ctrl-C: reported below, once everything is closed
+            except Exception:
+                if not interrupt.pressed:  # else a collector worker that the same Ctrl-C stopped
+                    raise
             finally:
+                pressed = interrupt.caught()  # first: no retry may cut the cleanup short
                 follower.close()
                 bar.close()
                 collector.shutdown()
                 if writer is not None:
                     writer.close()
+            if pressed:  # also when a swallowed Ctrl-C let the loop end by itself
+                raise TrainingInterrupted(update, checkpointed)
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
     return finish(config, out, actor, rows, best)

@@ -402,7 +402,8 @@ def test_ctrl_c_in_training_says_how_to_resume(tmp_path):
 
 def test_ctrl_c_swallowed_by_a_library_is_raised_again():
     """A KeyboardInterrupt dropped where it was raised (as a torch.compile guard drops it) comes
-    back until the loop has caught one; then no more, and the old handler returns."""
+    back until the loop has caught one; then no more, and the old handler returns. Without a
+    Ctrl-C, nothing is raised."""
     from agents.interrupt import reliable_interrupt
 
     before, swallowed = signal.getsignal(signal.SIGINT), 0
@@ -415,10 +416,13 @@ def test_ctrl_c_swallowed_by_a_library_is_raised_again():
         with pytest.raises(KeyboardInterrupt):
             while time.monotonic() < deadline:
                 time.sleep(0.01)
-        interrupt.caught()
+        assert interrupt.caught()  # it says Ctrl-C was pressed
         time.sleep(0.3)  # no retry after the catch
     assert swallowed == 1 and time.monotonic() < deadline
     assert signal.getsignal(signal.SIGINT) is before
+    with reliable_interrupt(retry_s=0.05) as interrupt:
+        time.sleep(0.2)
+        assert not interrupt.caught()
 
 
 @pytest.mark.parametrize(

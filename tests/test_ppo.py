@@ -144,18 +144,20 @@ def test_an_episode_spanning_two_rollouts_is_one_episode():
     for a, b in zip(batches, batches[1:]):  # a running episode's next step is its next slot
         running = ~a["next", "done"][:, -1, 0]
         assert torch.equal(b["observation"][running, 0], a["next", "observation"][running, -1])
-    ends = []  # (rollout, whole return) of every episode, from the steps strung together
+    ends = []  # (rollout, whole return, slots) of every episode, from the steps strung together
     for e in range(2):
         start = 0
         for t in torch.nonzero(done[e]).reshape(-1).tolist():
-            ends.append((t // 3, float(reward[e, start : t + 1].sum())))
+            ends.append((t // 3, float(reward[e, start : t + 1].sum()), t + 1 - start))
             start = t + 1
+    assert any(slots > 3 for _, _, slots in ends)  # at least one episode spans rollouts
     for k, batch in enumerate(batches):
-        mine = [r for rollout, r in ends if rollout == k]
+        mine = [(r, n) for rollout, r, n in ends if rollout == k]
         stats = episode_stats(batch)
         assert stats["episodes"] == len(mine)
         if mine:
-            assert stats["mean_episode_reward"] == pytest.approx(np.mean(mine), rel=1e-5)
+            assert stats["mean_episode_reward"] == pytest.approx(np.mean([r for r, _ in mine]), rel=1e-5)
+            assert stats["mean_episode_slots"] == pytest.approx(np.mean([n for _, n in mine]))
     first = batches[0]
     with torch.no_grad():
         make_advantage(critic, config.ppo)(first)

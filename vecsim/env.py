@@ -87,7 +87,8 @@ class DeployerEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1)
         if mask is None and self._keep_episodes:  # restored episodes go on; ended ones restart
-            self._keep_episodes, mask = False, self.core.needs_reset.clone()
+            mask = self.core.needs_reset.clone()
+        self._keep_episodes = False  # only the first reset after restore keeps them
         obs = self.core.reset(mask)
         zeros = torch.zeros(self.batch_size + (1,), dtype=torch.float32)
         flags = torch.zeros(self.batch_size + (1,), dtype=torch.bool)

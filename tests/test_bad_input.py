@@ -400,28 +400,30 @@ def test_ctrl_c_in_training_says_how_to_resume(tmp_path):
     assert "--resume continues from update" in err
 
 
-def test_ctrl_c_swallowed_by_a_library_is_raised_again():
+def test_ctrl_c_swallowed_inside_the_compiled_step_is_raised_again(deployer):
     """A KeyboardInterrupt dropped where it was raised (as a torch.compile guard drops it) comes
-    back until the loop has caught one; then no more, and the old handler returns. Without a
-    Ctrl-C, nothing is raised."""
+    back at the next fused simulator step, until the loop has caught one; then no more, and the
+    old handler returns. Without a Ctrl-C, nothing is raised."""
     from agents.interrupt import reliable_interrupt
+    from vecsim.core import DeployerCore
+    from vecsim.scenario import load_scenario
 
+    core = DeployerCore(deployer, load_scenario("speed"), 2, seed=0)
+    core.reset()
+    action = torch.zeros(2, core.layout.size, dtype=torch.float64)
     before, swallowed = signal.getsignal(signal.SIGINT), 0
-    with reliable_interrupt(retry_s=0.05) as interrupt:
+    with reliable_interrupt() as interrupt:
         try:
             signal.raise_signal(signal.SIGINT)
         except KeyboardInterrupt:
             swallowed += 1
-        deadline = time.monotonic() + 10
         with pytest.raises(KeyboardInterrupt):
-            while time.monotonic() < deadline:
-                time.sleep(0.01)
+            core.advance(action)
         assert interrupt.caught()  # it says Ctrl-C was pressed
-        time.sleep(0.3)  # no retry after the catch
-    assert swallowed == 1 and time.monotonic() < deadline
-    assert signal.getsignal(signal.SIGINT) is before
-    with reliable_interrupt(retry_s=0.05) as interrupt:
-        time.sleep(0.2)
+        core.advance(action)  # no more after the catch
+    assert swallowed == 1 and signal.getsignal(signal.SIGINT) is before
+    with reliable_interrupt() as interrupt:
+        core.advance(action)
         assert not interrupt.caught()
 
 

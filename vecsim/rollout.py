@@ -7,6 +7,7 @@ sample 0 of a sequence is the initial state.
 
 from __future__ import annotations
 
+import threading
 from typing import NamedTuple
 
 import torch
@@ -63,6 +64,9 @@ def step_and_sample(
 
 
 _fused = None
+# Set by a Ctrl-C handler (agents.interrupt): a KeyboardInterrupt raised inside the compiled step's
+# guards is dropped by torch, so the fused loop raises it again after the call.
+STOP = threading.Event()
 
 
 def fused_step_and_sample():
@@ -95,6 +99,8 @@ def run_slot(
             state, used, now = fused_step_and_sample()(
                 plant, state, action, torch.tensor(k * plant.dt, **like)
             )
+            if STOP.is_set():
+                raise KeyboardInterrupt
         else:
             state, used = step(plant, state, action, k * plant.dt)
         on_time = on_time + used.thruster_opening * plant.dt

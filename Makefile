@@ -18,10 +18,10 @@ $(VENV)/.installed: pyproject.toml setup.py vecsim/_softdtw_kernel.c vecsim/_sof
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $@
 
-# A short default training: speed scenario, 16 environments, 7,680 frames (24 updates of 20 steps
+# A short default training: speed scenario, 16 environments, 5,120 frames (16 updates of 20 steps
 # per environment), under 2 minutes on 2 cores; ends with a summary of its best sequence.
 train: $(VENV)/.installed
-	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 7680 --n-steps 20 \
+	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 5120 --n-steps 20 \
 		--seed 0 --out runs/default --overwrite
 
 test: $(VENV)/.installed

@@ -18,7 +18,8 @@ import torch
 
 from agents.config import RunConfig
 
-CHECKPOINT_FORMAT = 4  # 2: bounded log-std, per-update evaluation; 3: best update; 4: running episodes
+CHECKPOINT_FORMAT = 5  # 2: bounded log-std, per-update evaluation; 3: best update; 4: running episodes;
+# 5: the best sequence itself
 
 
 class CheckpointError(RuntimeError):
@@ -36,7 +37,8 @@ def save_checkpoint(
 ) -> None:
     """Write the checkpoint (module docstring). ``networks``: the state dicts of actor, critic and
     optimizer; ``in_flight``: the running episodes (``InFlight.read()``; None for the networks
-    alone); ``best``: the best update so far (update, frames, eval_return, networks)."""
+    alone); ``best``: the best sequence so far (update, frames, eval_return, candidate, actions,
+    networks)."""
     state = {
         "format": CHECKPOINT_FORMAT,
         "update": update,

@@ -63,8 +63,9 @@ class PPOConfig:
     )
     adam_eps: float = _setting(1e-5, "Adam epsilon", "Stable-Baselines3 PPO", flag=False)
     log_std_max: float | None = _setting(
-        0.7, "soft upper bound L on the policy's log-std, log sigma = L - softplus(L - theta); "
-        "none: unbounded, as SB3", "ours: sigma at most 2, the width of the wheel and rod range",
+        1.5, "soft upper bound L on the policy's log-std, log sigma = L - softplus(L - theta); "
+        "none: unbounded, as SB3", "ours: sigma at most 4.5; at Table 1 on deployer 0.7 (sigma 2, the "
+        "box's width) learns slowest, 1.5 levels off without a decline, docs/RESULTS.md",
         ("none, or > log_std_init and <= 5", lambda v: v is None or v <= 5.0),
     )  # fmt: skip
 
@@ -151,6 +152,7 @@ class RunConfig:
     eval_envs: int
     ppo: PPOConfig
     labelling: str
+    eval_candidates: int = 3  # the rollout's best episodes scored beside the deterministic sequence
     n_steps_convention: str = "per environment (SB3)"
     threads: int = 1  # torch threads of each process that steps environments
 
@@ -182,6 +184,7 @@ def make_run_config(
     num_collectors: int = 1,
     checkpoint_every: int = 1,
     eval_envs: int = 8,
+    eval_candidates: int = 3,
     threads: int = 1,
     **ppo,
 ) -> RunConfig:
@@ -201,6 +204,8 @@ def make_run_config(
     for key, value in counts.items():
         if value < 1:
             raise ValueError(f"--{key} must be >= 1, got {value!r}")
+    if eval_candidates < 0:
+        raise ValueError(f"--eval-candidates must be >= 0, got {eval_candidates!r}")
     if threads > 1024:
         raise ValueError(f"--threads must be <= 1024, got {threads!r}")
     if num_envs % num_collectors:
@@ -216,5 +221,6 @@ def make_run_config(
     return RunConfig(
         scenario=scenario.source, manifest=manifest.source, num_envs=num_envs, total_frames=total_frames,
         seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,
-        eval_envs=eval_envs, ppo=config, labelling=scenario.episode.labelling, threads=threads,
+        eval_envs=eval_envs, eval_candidates=eval_candidates, ppo=config,
+        labelling=scenario.episode.labelling, threads=threads,
     )  # fmt: skip

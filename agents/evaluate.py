@@ -1,7 +1,10 @@
-"""The deterministic policy as an open-loop actuation sequence, and its score.
+"""Open-loop actuation sequences from a policy, and their scores.
 
-The observation is the slot index, so the policy's mean actions for slots 0..max_slots-1 are a
-fixed sequence: the one a trained run hands back (``best_sequence.json``).
+The observation is the slot index, so what the policy does is a fixed sequence: its mean actions
+for slots 0..max_slots-1 (the deterministic sequence), and every episode it samples is another one.
+After each update the trainer scores the deterministic sequence and the rollout's best episodes
+(``candidate_sequences``) on the same evaluation environments and keeps the best of them; the run
+hands it back as ``best_sequence.json`` (``identifying_sequence``).
 """
 
 from __future__ import annotations
@@ -27,12 +30,25 @@ def policy_actions(actor_net, core: DeployerCore) -> torch.Tensor:
     return torch.maximum(torch.minimum(loc, high), low)
 
 
+def best_step_reward(core: DeployerCore) -> float | None:
+    """The most one step can earn under ``core``'s reward (-a0 + a3 at F1 = 1 and no actuation),
+    or None where a negative weight leaves it unbounded."""
+    rew = core.scenario.reward
+    if min(rew.a1, rew.a2, rew.rate_limit_penalty) < 0:
+        return None
+    return -rew.a0 + max(rew.a3, 0.0)
+
+
 def score_sequences(
-    core: DeployerCore, sequences: np.ndarray, evals: int
+    core: DeployerCore, sequences: np.ndarray, evals: int, beat: float | None = None
 ) -> tuple[np.ndarray, list[dict], int]:
     """Mean episode return (P,) of sequences (P, S, A) over ``evals`` environments each; per
     sequence the mean end-of-episode F1, thruster on-time (s at full output) and wheel electrical
-    energy (J) per spacecraft; and the environment steps the episodes took."""
+    energy (J) per spacecraft; and the environment steps the episodes took.
+
+    ``beat``: stop as soon as no sequence can still end above that mean return (a live episode
+    earns at most ``best_step_reward`` in each of the 1 to all remaining slots it takes); the
+    returns are then -inf and the details NaN."""
     n = len(sequences)
     if core.num_envs != n * evals:
         raise ValueError(f"core has {core.num_envs} environments, {n} x {evals} needed")
@@ -42,6 +58,8 @@ def score_sequences(
     live = np.ones(n * evals, dtype=bool)
     steps = 0
     owner = np.repeat(np.arange(n), evals)
+    per = lambda x: x.reshape(n, evals).mean(1)  # noqa: E731
+    ceiling = best_step_reward(core)
     for slot in range(core.max_slots):
         r = core.step(torch.as_tensor(sequences[owner, slot]))
         steps += int(live.sum())
@@ -54,7 +72,11 @@ def score_sequences(
         core.reset(torch.as_tensor(ended))  # finished environments restart; their results no longer count
         if not live.any():
             break
-    per = lambda x: x.reshape(n, evals).mean(1)  # noqa: E731
+        if beat is not None and ceiling is not None:  # a live episode takes 1 to all the slots left
+            more = ceiling * (core.max_slots - slot - 1) if ceiling > 0 else ceiling
+            if (per(returns) + per(live) * more <= beat).all():
+                return np.full(n, -np.inf), [dict.fromkeys(("f1", "thruster_on_time_s", "wheel_energy_j"),
+                                                           np.nan)] * n, steps  # fmt: skip
     details = [
         {"f1": a, "thruster_on_time_s": b, "wheel_energy_j": c}
         for a, b, c in zip(per(f1), per(on_time), per(energy))
@@ -62,15 +84,17 @@ def score_sequences(
     return per(returns), details, steps
 
 
-def evaluate_policy(actor_net, core: DeployerCore, seed: int) -> dict:
-    """The deterministic policy's sequence scored by ``score_sequences`` on ``core``'s
+def evaluate_sequence(
+    actions: torch.Tensor, core: DeployerCore, seed: int, beat: float | None = None
+) -> dict:
+    """The sequence ``actions`` (max_slots, A) scored by ``score_sequences`` on ``core``'s
     environments, re-seeded with ``seed`` first so that every call meets the same noise: the
     mean episode return (paper Eq. 11 and the episode rules), end-of-episode F1, slots, thruster
     on-time (s at full output) and wheel energy (J) per spacecraft, keyed as metrics.csv's
-    ``eval_*`` columns."""
+    ``eval_*`` columns. With ``beat``, a sequence that cannot end above it is dropped early: its
+    return is then -inf."""
     core.seed(seed)
-    actions = policy_actions(actor_net, core).numpy()
-    ret, details, steps = score_sequences(core, actions[None], core.num_envs)
+    ret, details, steps = score_sequences(core, actions.numpy()[None], core.num_envs, beat)
     return {
         "eval_return": float(ret[0]), "eval_f1": float(details[0]["f1"]), "eval_slots": steps / core.num_envs,
         "eval_thruster_on_time_s": float(details[0]["thruster_on_time_s"]),
@@ -78,16 +102,59 @@ def evaluate_policy(actor_net, core: DeployerCore, seed: int) -> dict:
     }  # fmt: skip
 
 
-def deterministic_sequence(actor_net, core: DeployerCore) -> tuple[Sequence, dict]:
-    """The deterministic policy's sequence and its score on ``core``'s fresh environments.
+def rollout_episodes(batch, low: torch.Tensor, high: torch.Tensor, count: int) -> list[torch.Tensor]:
+    """The clipped actions (slots, A), float64, of the ``count`` episodes of highest return that
+    began and ended inside the rollout ``batch`` (num_envs, n_steps), best first (the earlier in the
+    batch on a tie). The buffer holds the Gaussian's unclipped samples; the environment fired them
+    clipped to [``low``, ``high``]."""
+    done = batch["next", "done"][..., 0]
+    env, end = done.nonzero(as_tuple=True)
+    slots = batch["next", "observation"][..., 0][env, end].round().long()  # slots the episode took
+    start = end - slots + 1
+    returns = batch["next", "episode_return"][..., 0][env, end].tolist()
+    whole = [i for i in range(len(env)) if start[i] >= 0]
+    chosen = sorted(whole, key=lambda i: (-returns[i], i))[:count]
+    actions = batch["action"]
+    return [
+        torch.maximum(torch.minimum(actions[env[i], start[i] : end[i] + 1].double(), high), low)
+        for i in chosen
+    ]
 
-    ``actor_net`` maps slot indices (S, 1) to (action means (S, A), ...). The clipped means are
-    fired at every evaluation environment, and the response is clustered after each slot. The
-    sequence ends at the first slot where every environment identifies its configurations (mean
-    F1 = 1), or else at the slot with the best mean F1. Returns the sequence and, at that slot,
-    the mean F1, thruster on-time (s at full output) and wheel electrical energy (J) per spacecraft.
+
+def candidate_sequences(actor_net, batch, core: DeployerCore, count: int) -> list[torch.Tensor]:
+    """The sequences (max_slots, A) an update offers: first the deterministic one, then the
+    rollout's ``count`` best whole episodes (``rollout_episodes``), each continued after its last
+    slot by the deterministic sequence (an evaluation environment may need more slots)."""
+    mean = policy_actions(actor_net, core)
+    episodes = rollout_episodes(batch, core.low.cpu(), core.high.cpu(), count) if count else []
+    return [mean] + [torch.cat([e, mean[len(e) :]]) for e in episodes]
+
+
+def score_candidates(candidates: list[torch.Tensor], core: DeployerCore, seed: int) -> list[dict]:
+    """``evaluate_sequence`` of each candidate on the same noise: the first (the deterministic
+    sequence) in full, each later one only while it can still beat the best before it (else its
+    return is -inf), which changes no choice of the best, the first on a tie."""
+    scores = [evaluate_sequence(candidates[0], core, seed)]
+    for actions in candidates[1:]:
+        scores.append(evaluate_sequence(actions, core, seed, beat=max(s["eval_return"] for s in scores)))
+    return scores
+
+
+def candidate_name(index: int) -> str:
+    """What candidate ``index`` of ``candidate_sequences`` is, in words."""
+    return "the deterministic sequence" if index == 0 else f"the rollout's episode {index} by return"
+
+
+def identifying_sequence(actions: torch.Tensor, core: DeployerCore) -> tuple[Sequence, dict]:
+    """The sequence ``actions`` (max_slots, A) cut where it identifies, and its score on ``core``'s
+    fresh environments.
+
+    The actions are fired at every evaluation environment, and the response is clustered after
+    each slot. The sequence ends at the first slot where every environment identifies its
+    configurations (mean F1 = 1), or else at the slot with the best mean F1. Returns the sequence
+    and, at that slot, the mean F1, thruster on-time (s at full output) and wheel electrical energy
+    (J) per spacecraft.
     """
-    actions = policy_actions(actor_net, core)
     core.reset()
     f1, on_time, energy = [], [0.0], [0.0]
     for action in actions:

@@ -28,18 +28,22 @@ def pyplot():
 
 
 def plot_reward(rows: list[dict], path: Path, title: str) -> None:
-    """Mean episode reward of each update's rollout, and the evaluation return of its
-    deterministic sequence with the best update marked, against frames, from metrics.csv rows."""
+    """Mean episode reward of each update's rollout, the evaluation return of its deterministic
+    sequence and of its best candidate, with the run's best sequence marked, against frames, from
+    metrics.csv rows."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=SIZE)
     frames = [r["frames"] for r in rows]
     curves = (("mean_episode_reward", "o", "rollouts: mean episode reward"),
-              ("eval_return", "s", "deterministic sequence: evaluation return"))  # fmt: skip
+              ("eval_return", "s", "deterministic sequence: evaluation return"),
+              ("candidate_return", "^", "best candidate: evaluation return"))  # fmt: skip
     for key, marker, label in curves:
         ax.plot(frames, [r[key] for r in rows], marker=marker, ms=3, label=label)
     if rows:
         best = rows[best_update(rows) - rows[0]["update"]]
-        ax.plot([best["frames"]], [best["eval_return"]], "k*", ms=14, label=f"best: update {best['update']}")
+        ax.plot(
+            [best["frames"]], [best["candidate_return"]], "k*", ms=14, label=f"best: update {best['update']}"
+        )
     ax.legend(loc="lower right")
     ax.set_xlabel("frames (environment steps)")
     ax.set_ylabel("episode return (Eq. 11)")
@@ -64,7 +68,7 @@ def plot_actuators(sequence: Sequence, layout: ActionLayout, path: Path, title: 
     ax.set_ylabel("utilisation")
     ax.set_ylim(0, 1.05)
     ax.set_xticks(slots)
-    ax.set_title(f"Actuator utilisation of the deterministic sequence: {title}")
+    ax.set_title(f"Actuator utilisation of the best sequence: {title}")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

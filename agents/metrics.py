@@ -3,9 +3,11 @@
 Columns: update, frames and episodes (integers); the mean return, final F1, success rate and
 length of the episodes that finished in the update's rollout; the mean thruster and wheel cost
 per step (paper Eq. 11's C_GT and C_RW); the mean PPO loss terms and the clip fraction; and the
-evaluation after the update (``agents.evaluate.evaluate_policy``): the deterministic sequence's
+evaluation after the update (``agents.evaluate.evaluate_sequence``): the deterministic sequence's
 mean return, F1, slots, thruster on-time (s) and wheel energy (J) on the fixed evaluation
-environments.
+environments, then which of the update's candidate sequences scored best there (0 the
+deterministic one, k the rollout's k-th best episode: ``agents.evaluate.candidate_sequences``) and
+its return, which chooses the run's best sequence.
 """
 
 from __future__ import annotations
@@ -20,9 +22,9 @@ METRICS = [
     "update", "frames", "episodes", "mean_episode_reward", "mean_final_f1", "success_rate",
     "mean_episode_slots", "mean_thruster_cost", "mean_wheel_cost", "loss_objective", "loss_critic",
     "loss_entropy", "clip_fraction", "eval_return", "eval_f1", "eval_slots", "eval_thruster_on_time_s",
-    "eval_wheel_energy_j",
+    "eval_wheel_energy_j", "candidate", "candidate_return",
 ]  # fmt: skip
-COUNTS = ("update", "frames", "episodes")  # the integer columns
+COUNTS = ("update", "frames", "episodes", "candidate")  # the integer columns
 
 
 def episode_stats(batch) -> dict:
@@ -47,8 +49,8 @@ def episode_stats(batch) -> dict:
 
 
 def best_update(rows: list[dict]) -> int:
-    """The update of the highest evaluation return (the first, on a tie)."""
-    return max(rows, key=lambda r: (r["eval_return"], -r["update"]))["update"]
+    """The update whose best candidate has the highest evaluation return (the first, on a tie)."""
+    return max(rows, key=lambda r: (r["candidate_return"], -r["update"]))["update"]
 
 
 def read_metrics(path: Path) -> list[dict]:

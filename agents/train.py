@@ -17,6 +17,7 @@ from pathlib import Path
 
 from agents.checkpoint import CheckpointError
 from agents.config import FLAGS, RunConfig, flag_type, make_run_config
+from agents.evaluate import candidate_name
 from agents.trainer import RUN_FILES, TrainingInterrupted, train
 from vecsim.cli import UsageError, device, output_dir, seed_int, writable_dir
 from vecsim.manifest import ManifestError
@@ -94,9 +95,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-envs",
         type=int,
         default=default["eval_envs"],
-        help="fixed environments that score the deterministic sequence after every update, which "
-        "chooses the best update (default %(default)s)",
+        help="fixed environments that score the candidate sequences after every update, which "
+        "chooses the best sequence (default %(default)s)",
     )
+    parser.add_argument(
+        "--eval-candidates", type=int, default=default["eval_candidates"],
+        help="the rollout's best whole episodes scored after every update beside the deterministic "
+        "sequence, as candidates for the best sequence (default %(default)s; 0: the deterministic "
+        "sequence only, as SB3's EvalCallback)",
+    )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     table = parser.add_argument_group(
         "PPO (paper Table 1, SB3 names; default: the scenario's [ppo], else Table 1)"
@@ -115,7 +122,8 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         scenario=args.scenario, manifest=args.manifest, num_envs=args.num_envs,
         total_frames=args.total_frames,
         seed=args.seed, device=args.device, num_collectors=args.num_collectors,
-        checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs, threads=args.threads,
+        checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs,
+        eval_candidates=args.eval_candidates, threads=args.threads,
         **{f.name: getattr(args, f.name) for f in FLAGS},
     )  # fmt: skip
 
@@ -177,7 +185,8 @@ def main(argv=None) -> int:
         return 2
     print(
         f"trained {summary['frames']} frames in {time.perf_counter() - start:.0f} s -> {args.out}\n"
-        f"best sequence (update {summary['best_update']} of {summary['update']}, evaluation return "
+        f"best sequence (update {summary['best_update']} of {summary['update']}, "
+        f"{candidate_name(summary['best_candidate'])}, evaluation return "
         f"{summary['best_eval_return']:.3f}): {summary['slots']} slot{'s' * (summary['slots'] != 1)}, "
         f"F1 {summary['f1']:.3f} on "
         f"{config.eval_envs} fresh environments, thruster on-time {summary['thruster_on_time_s']:.1f} s "

@@ -8,8 +8,7 @@ describes and writes to ``out``:
     tb/                 the same as TensorBoard scalars
     checkpoint.pt       every ``checkpoint_every`` updates (``agents.checkpoint``): the last, to resume
     best/checkpoint.pt  the networks of the best update so far (highest evaluation return)
-    best_sequence.json  the best update's deterministic actuation sequence (``agents.evaluate``),
-                        also in best/
+    best_sequence.json  the best sequence of the run (``agents.evaluate``), also in best/
     classifier.pt       barycenters and open-set threshold of that sequence (``vecsim.calibration``),
                         also in best/
     reward.png          rollouts' mean episode reward and the evaluation return against frames,
@@ -19,10 +18,14 @@ describes and writes to ``out``:
 
 Evaluation: after every update the deterministic policy's sequence is scored on ``eval_envs``
 fixed environments (seed + 1, re-seeded each time, so every update meets the same noise) by its
-Eq. 11 return (``agents.evaluate.evaluate_policy``), as Stable-Baselines3's ``EvalCallback``
-does; the run keeps the update of the highest return (the first, on a tie; in the checkpoint
-too) and hands back its sequence, whatever the later updates do. That sequence's own score comes
-from other environments (seed + 2), not the ones that chose it.
+Eq. 11 return (``agents.evaluate.evaluate_sequence``), as Stable-Baselines3's ``EvalCallback``
+does, and so are the ``eval_candidates`` best whole episodes of the rollout: the policy sees only
+the slot index, so each sampled episode is an open-loop sequence too, and with the wide Gaussian
+that the entropy bonus keeps, the samples that fire their actuators at the ends of the box can
+identify where the mean, inside it, does not. The run keeps the sequence of the highest return
+(the first, on a tie; in the checkpoint too) with its update's networks and hands it back,
+whatever the later updates do. Its own score comes from other environments (seed + 2), not the
+ones that chose it.
 
 Rollouts: every update collects ``n_steps`` steps from each of ``num_envs`` environments (SB3's
 per-environment convention); episodes run on from one rollout into the next, as SB3's do
@@ -46,7 +49,7 @@ from tqdm import tqdm
 from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
 from agents.collectors import InFlight, make_collector
 from agents.config import RunConfig
-from agents.evaluate import deterministic_sequence, evaluate_policy, policy_net
+from agents.evaluate import candidate_sequences, identifying_sequence, policy_net, score_candidates
 from agents.figures import plot_actuators, plot_reward
 from agents.interrupt import reliable_interrupt
 from agents.metrics import (
@@ -76,6 +79,9 @@ RUN_FILES = (
     "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp", "best",
     "best_sequence.json", "classifier.pt", "reward.png", "actuators.png", "summary.json",
 )  # fmt: skip
+
+
+BEST_KEYS = {"update", "frames", "eval_return", "candidate", "actions", "networks"}  # the checkpoint's best
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -187,7 +193,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
             ) from None
         update, frames = state["update"], state["frames"]
         best = state.get("best")
-        if not isinstance(best, dict) or not {"update", "frames", "eval_return", "networks"} <= best.keys():
+        if not isinstance(best, dict) or not BEST_KEYS <= best.keys():
             raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged checkpoint (no best update)")
         try:
             InFlight.check(state.get("in_flight"), env, config)
@@ -226,10 +232,16 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                     if not local:
                         collector.update_policy_weights_()
                     frames += batch.numel()
-                    scores = evaluate_policy(policy_net(actor), evaluator, config.seed + 1)
-                    row = {"update": update, "frames": frames, **stats, **losses, **scores}
-                    if best is None or row["eval_return"] > best["eval_return"]:  # the first, on a tie
-                        best = {"update": update, "frames": frames, "eval_return": row["eval_return"],
+                    candidates = candidate_sequences(
+                        policy_net(actor), batch, evaluator, config.eval_candidates
+                    )
+                    scores = score_candidates(candidates, evaluator, config.seed + 1)
+                    pick = max(range(len(scores)), key=lambda i: (scores[i]["eval_return"], -i))
+                    row = {"update": update, "frames": frames, **stats, **losses, **scores[0],
+                           "candidate": pick, "candidate_return": scores[pick]["eval_return"]}  # fmt: skip
+                    if best is None or row["candidate_return"] > best["eval_return"]:  # the first, on a tie
+                        best = {"update": update, "frames": frames, "eval_return": row["candidate_return"],
+                                "candidate": pick, "actions": candidates[pick],
                                 "networks": networks(modules)}  # fmt: skip
                         write_best(out, best, config)
                     rows.append(row)
@@ -271,7 +283,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                 raise TrainingInterrupted(update, checkpointed)
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
-    return finish(config, out, actor, rows, best)
+    return finish(config, out, rows, best)
 
 
 def networks(modules: dict) -> dict:
@@ -286,13 +298,12 @@ def write_best(out: Path, best: dict, config: RunConfig) -> None:
     save_checkpoint(path, best["update"], best["frames"], best["networks"], None, config)
 
 
-def finish(config: RunConfig, out: Path, actor, rows: list[dict], best: dict) -> dict:
-    """The best update's sequence, its score on fresh environments (seed + 2: not the ones that
-    chose it), its classifier, the figures, the summary."""
+def finish(config: RunConfig, out: Path, rows: list[dict], best: dict) -> dict:
+    """The best sequence, its score on fresh environments (seed + 2: not the ones that chose
+    it), its classifier, the figures, the summary."""
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
-    actor.load_state_dict(best["networks"]["actor"])
     evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 2, device=config.device)
-    sequence, score = deterministic_sequence(policy_net(actor), evaluator)
+    sequence, score = identifying_sequence(best["actions"], evaluator)
     classifier = calibrate_classifier(
         manifest, scenario, sequence, realisations=scenario.classifier.realisations
     )
@@ -308,6 +319,7 @@ def finish(config: RunConfig, out: Path, actor, rows: list[dict], best: dict) ->
         "frames": int(rows[-1]["frames"]) if rows else 0,
         "best_update": best["update"],
         "best_eval_return": best["eval_return"],
+        "best_candidate": best["candidate"],
         "slots": len(sequence),
         **score,
         "held_out_accuracy": classifier.calibration["held_out_accuracy"],

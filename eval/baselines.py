@@ -14,7 +14,8 @@ every environment step spent on scoring counts against ``--budget-steps``.
   once (the six couples of the shipped manifests cancel), the second the thruster of most +y
   (pitch) torque;
 * ``null``: no actuation;
-* ``PPO run``: the deterministic sequence of a training run (``--run DIR``), scored the same way.
+* ``PPO run``: the best sequence of a training run (``--run DIR``, its ``best_sequence.json``), scored
+  the same way.
 
 For each: best mean return, its F1 at the end of the episode, thruster on-time (s at full output)
 and wheel electrical energy (J) per spacecraft as simulated, and the environment steps used.

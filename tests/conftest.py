@@ -54,8 +54,9 @@ def make_run_dir(path):
     row = dict.fromkeys(
         ["episodes", "mean_final_f1", "success_rate", "mean_episode_slots", "mean_thruster_cost",
          "mean_wheel_cost", "loss_objective", "loss_critic", "loss_entropy", "clip_fraction", "eval_return",
-         "eval_f1", "eval_slots", "eval_thruster_on_time_s", "eval_wheel_energy_j"], 0.5
+         "eval_f1", "eval_slots", "eval_thruster_on_time_s", "eval_wheel_energy_j", "candidate_return"], 0.5
     )  # fmt: skip
+    row["candidate"] = 0
     rows = [{"update": 1, "frames": 320, "mean_episode_reward": -6.0, **row},
             {"update": 2, "frames": 640, "mean_episode_reward": -5.0, **row}]  # fmt: skip
     write_metrics(path / "metrics.csv", rows)

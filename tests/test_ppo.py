@@ -166,6 +166,56 @@ def test_an_episode_spanning_two_rollouts_is_one_episode():
     torch.testing.assert_close(first["value_target"][:, -1, 0], expected, rtol=1e-5, atol=1e-6)
 
 
+def test_the_rollouts_best_whole_episodes_are_the_candidates():
+    """The candidates after the deterministic sequence are the rollout's episodes that began and
+    ended in it, by return, their actions clipped to the box as the environment fired them, and
+    continued by the deterministic sequence."""
+    config = make_run_config(num_envs=3, n_steps=24, batch_size=24, eval_envs=2)
+    env = DeployerEnv(3, seed=1)
+    torch.manual_seed(1)
+    actor = make_actor(1, env.action_spec.shape[-1], config.ppo)
+    collector, _ = make_collector(config, env, actor, 144)
+    try:
+        batch = [b.clone() for b in collector][1]  # the second rollout: some episodes began in the first
+    finally:
+        collector.shutdown()
+    core = DeployerCore(load_manifest("deployer"), load_scenario("speed"), 2, seed=2)
+    low, high = core.low.cpu(), core.high.cpu()
+    whole, spanning = [], 0  # (return, environment, first step, actions), walking each environment's steps
+    for e in range(3):
+        start = None
+        for t in range(24):
+            if batch["observation"][e, t, 0] == 0:
+                start = t
+            if batch["next", "done"][e, t, 0]:
+                if start is None:
+                    spanning += 1
+                    continue
+                ret = float(batch["next", "reward"][e, start : t + 1].sum())
+                assert ret == pytest.approx(float(batch["next", "episode_return"][e, t, 0]), rel=1e-5)
+                whole.append((ret, e, start, batch["action"][e, start : t + 1].double()))
+                start = None
+    assert len(whole) >= 3 and spanning >= 1
+    whole.sort(key=lambda w: -w[0])
+    from agents.evaluate import candidate_sequences, policy_actions, policy_net, rollout_episodes
+
+    chosen = rollout_episodes(batch, low, high, 2)
+    assert len(chosen) == 2
+    for (_, _, _, actions), got in zip(whole, chosen):
+        clipped = torch.maximum(torch.minimum(actions, high), low)  # thruster duties: [0, 1]
+        torch.testing.assert_close(got, clipped, rtol=0, atol=0)
+    assert len(rollout_episodes(batch, low, high, 100)) == len(whole)
+    candidates = candidate_sequences(policy_net(actor), batch, core, 2)
+    mean = policy_actions(policy_net(actor), core)
+    assert len(candidates) == 3 and torch.equal(candidates[0], mean)
+    for got, episode in zip(candidates[1:], chosen):
+        assert got.shape == mean.shape
+        assert torch.equal(got[: len(episode)], episode) and torch.equal(
+            got[len(episode) :], mean[len(episode) :]
+        )
+    assert len(candidate_sequences(policy_net(actor), batch, core, 0)) == 1
+
+
 @pytest.mark.parametrize("bound", [0.7, None])
 def test_log_std_stays_under_its_soft_bound(bound):
     """A huge entropy bonus drives the log-std up: to just under the bound, or, unbounded (SB3's
@@ -309,10 +359,14 @@ def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path):
 
     summary = train(config, tmp_path, progress=False, on_update=wreck)
     rows = read_metrics(tmp_path / "metrics.csv")
-    returns = [r["eval_return"] for r in rows]
+    returns = [r["candidate_return"] for r in rows]  # of each update's best candidate sequence
+    assert all(
+        r["candidate_return"] >= r["eval_return"] for r in rows
+    )  # the deterministic one is a candidate
     assert len(rows) == 5 and max(returns[2:]) < max(returns[:2])  # the evaluations fell
     best = int(np.argmax(returns)) + 1
     assert summary["best_update"] == best <= 2 and summary["best_eval_return"] == max(returns)
+    assert summary["best_candidate"] == rows[best - 1]["candidate"]
     saved = torch.load(tmp_path / "best" / "checkpoint.pt", weights_only=True)
     assert saved["update"] == best
     sequence = json.loads((tmp_path / "best_sequence.json").read_text())
@@ -433,7 +487,7 @@ def test_a_scenario_can_unbound_the_log_std(tmp_path):
         resolve_config(build_parser().parse_args(["--scenario", str(tmp_path / "wide.toml")])).ppo.log_std_max
         is None
     )
-    assert resolve_config(build_parser().parse_args([])).ppo.log_std_max == 0.7
+    assert resolve_config(build_parser().parse_args([])).ppo.log_std_max == 1.5
     with pytest.raises(ValueError, match="ppo.n_epochs must be int, got 'none'"):
         (tmp_path / "bad.toml").write_text(
             speed.replace("total_frames = 20000", 'total_frames = 20000\nn_epochs = "none"')

@@ -1,6 +1,6 @@
 """The classifier of a fixed actuation sequence, calibrated by simulation.
 
-After training, the deterministic policy's sequence is fired at every candidate configuration,
+After training, the run's best sequence is fired at every candidate configuration,
 ``realisations`` noisy spacecraft each (``sequence_responses``). Since the configuration of each
 simulated response is known, each configuration's barycenter is the soft-DTW barycenter of its
 own responses (no clustering needed); the open-set threshold and the held-out accuracy come from
@@ -30,10 +30,12 @@ def sequence_responses(
     wide = dataclasses.replace(
         scenario, classifier=dataclasses.replace(scenario.classifier, realisations=realisations)
     )
-    core = DeployerCore(manifest, wide, num_envs=1, seed=seed)
+    # environment 0 draws the same noise in any batch; a second one lets the simulator's compiled
+    # step for two or more environments serve here (one alone compiles another)
+    core = DeployerCore(manifest, wide, num_envs=2, seed=seed)
     core.reset()
     for action in sequence.actions:
-        core.advance(torch.as_tensor(action)[None])
+        core.advance(torch.as_tensor(action)[None].expand(2, -1))
     series = core.series(0)
     names = [c.name for c in core.configurations]
     return series.reshape(core.n_configs, realisations, *series.shape[1:]), names

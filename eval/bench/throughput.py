@@ -334,7 +334,7 @@ def bench_train(args) -> dict:
     from stable_baselines3.common.callbacks import BaseCallback
 
     from agents.config import make_run_config
-    from agents.evaluate import deterministic_sequence
+    from agents.evaluate import identifying_sequence, policy_actions
     from agents.trainer import train
     from vecsim.core import DeployerCore
 
@@ -345,7 +345,7 @@ def bench_train(args) -> dict:
 
     def evaluate(name, frames, train_wall, actions_of):
         evaluator = DeployerCore(manifest, scenario, 8, seed=args.seed + 1)
-        _, score = deterministic_sequence(actions_of, evaluator)
+        _, score = identifying_sequence(policy_actions(actions_of, evaluator), evaluator)
         rows.append({"stack": name, "frames": frames, "train_s": train_wall, "f1": score["f1"]})
         return score["f1"] >= 1.0 - 1e-12
 

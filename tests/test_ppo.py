@@ -216,6 +216,31 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
     assert len(candidate_sequences(policy_net(actor), batch, core, 0)) == 1
 
 
+def test_candidates_dropped_early_change_no_choice():
+    """A candidate stops being scored once it cannot beat the best before it; the scores of the
+    others and the choice are those of scoring every candidate in full, on the same noise."""
+    from agents.evaluate import evaluate_sequence, score_candidates
+    from vecsim.sequence import load_sequence
+
+    manifest = load_manifest("deployer")
+    core = DeployerCore(manifest, load_scenario("speed"), 4, seed=5)
+    slots, width = core.max_slots, len(core.low)
+    pitch = load_sequence(Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json", manifest)
+    good = torch.zeros(slots, width, dtype=torch.float64)
+    good[: len(pitch)] = torch.as_tensor(pitch.actions)
+    null = torch.zeros(slots, width, dtype=torch.float64)
+    noise = torch.rand(slots, width, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    random = core.low + (core.high - core.low) * noise
+    candidates = [null, good, random, null.clone()]
+    pruned = score_candidates(candidates, core, seed=9)
+    full = [evaluate_sequence(c, core, seed=9) for c in candidates]
+    assert pruned[0] == full[0] and pruned[1] == full[1]  # the first in full; the second beats it
+    assert full[1]["eval_return"] > max(full[i]["eval_return"] for i in (0, 2, 3))
+    assert pruned[2]["eval_return"] == -np.inf and pruned[3]["eval_return"] == -np.inf  # dropped early
+    pick = lambda scores: max(range(4), key=lambda i: (scores[i]["eval_return"], -i))  # noqa: E731
+    assert pick(pruned) == pick(full) == 1
+
+
 @pytest.mark.parametrize("bound", [0.7, None])
 def test_log_std_stays_under_its_soft_bound(bound):
     """A huge entropy bonus drives the log-std up: to just under the bound, or, unbounded (SB3's

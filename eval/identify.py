@@ -1,6 +1,6 @@
 """Identify a deployer's configuration from gyro telemetry recorded while a sequence was fired.
 
-    python -m eval.identify classify --run DIR --telemetry FILE [--json]
+    python -m eval.identify classify --run DIR --telemetry FILE [--method softdtw|lsq] [--json]
     python -m eval.identify classify --classifier classifier.pt --telemetry FILE [--json]
     python -m eval.identify fit --telemetry A.csv B.csv ... --labels NAME_A NAME_B ... --out classifier.pt
 
@@ -12,6 +12,14 @@ compared with each configuration's barycenter by soft-DTW. The answer is the nea
 configuration, its margin over the second nearest, and, when even the nearest is farther than the
 classifier's threshold (calibrated on held-out responses, ``vecsim.calibration``), "unknown": no
 known configuration matches, for example a payload of the wrong mass.
+
+``--method lsq`` is classical identification instead (``vecsim.inertia_estimation``): the inertia
+is estimated by least squares on Euler's equation from the gyro rates, the wheel speeds (the
+telemetry must hold them: ``wheel_speed`` in the npz, columns ``wheel1..wheelM`` rad/s relative to
+the body in the CSV) and the commanded sequence (the run's, or the one the classifier file was
+calibrated for, with its manifest); the answer is the configuration nearest in Mahalanobis
+distance, "unknown" beyond the chi-square quantile ``1 - --alpha``, and the estimate with its
+1-sigma, which also describes a configuration that is not in the manifest.
 
 ``fit`` builds a classifier from recorded, labelled responses alone (the paper's telemetry case,
 where the sequence cannot be changed): one barycenter per label, and the open-set threshold from
@@ -31,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from eval.runs import RunError, load_run
 from vecsim.cli import (
     UsageError,
     bounded_float,
@@ -42,10 +51,14 @@ from vecsim.cli import (
 )
 from vecsim.files import read_text
 from vecsim.identification import BarycenterClassifier, ClassifierError, TelemetryError, telemetry_series
+from vecsim.inertia_estimation import PARAMETERS, classify_telemetry, inertia_parameters
 from vecsim.limits import MAX_GAMMA
+from vecsim.manifest import ManifestError, load_manifest
 from vecsim.scenario import load_scenario
+from vecsim.sequence import SequenceError, parse_sequence
 
 COLUMNS = ("t", "wx", "wy", "wz")
+METHODS = ("softdtw", "lsq")
 
 
 def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +104,38 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise TelemetryError(f"{path}: no samples")
     array = np.array(rows)
     return array[:, 0], array[None, :, 1:]
+
+
+def read_wheel_speeds(path: Path, wheels: int) -> np.ndarray:
+    """Wheel speeds (R, T, M) rad/s relative to the body from a telemetry file (``read_telemetry``
+    has checked its times and rates): the npz's ``wheel_speed``, or the CSV's ``wheel1..wheelM``."""
+    path = Path(path)
+    if path.suffix.lower() == ".npz":
+        data = np.load(path, allow_pickle=False)
+        if "wheel_speed" not in data.files:
+            raise TelemetryError(
+                f"{path}: --method lsq needs the wheel speeds: npz has no 'wheel_speed' array"
+            )
+        speeds = np.asarray(data["wheel_speed"], dtype=float)
+        speeds = speeds[None] if speeds.ndim == 2 else speeds
+    else:
+        reader = csv.DictReader(io.StringIO(read_text(path, "telemetry CSV", TelemetryError), newline=""))
+        names = [f"wheel{m + 1}" for m in range(wheels)]
+        missing = [c for c in names if c not in (reader.fieldnames or [])]
+        if missing:
+            raise TelemetryError(f"{path}: --method lsq needs the wheel speeds: missing column(s) {missing}")
+        try:
+            speeds = np.array([[float(row[c]) for c in names] for row in reader])[None]
+        except (TypeError, ValueError):
+            raise TelemetryError(f"{path}: a wheel speed is not a number") from None
+    if speeds.ndim != 3 or speeds.shape[-1] != wheels:
+        raise TelemetryError(
+            f"{path}: wheel speeds of shape {speeds.shape}, the manifest has {wheels} wheels"
+        )
+    if not np.isfinite(speeds).all():
+        bad = np.argwhere(~np.isfinite(speeds))[0]
+        raise TelemetryError(f"{path}: NaN or infinite wheel speed at sample {int(bad[1])}")
+    return speeds
 
 
 def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -150,6 +195,37 @@ def fit(args) -> int:
     return 0
 
 
+def classify_lsq(args, classifier: BarycenterClassifier, t: np.ndarray, rates: np.ndarray) -> list[dict]:
+    """``--method lsq``: the sequence and manifest of the run (or of the classifier's calibration),
+    the wheel speeds of the telemetry, ``vecsim.inertia_estimation.classify_telemetry`` over the
+    classifier's configurations."""
+    if args.run is not None:
+        run = load_run(args.run)
+        manifest, sequence = run.manifest, run.sequence
+    else:
+        source = classifier.calibration.get("manifest")
+        if not classifier.sequence or not isinstance(source, str):
+            raise UsageError(
+                f"{args.classifier}: --method lsq needs the sequence and manifest the telemetry was recorded "
+                "with; this classifier file was fitted from telemetry alone and names neither (use --run)"
+            )
+        manifest = load_manifest(source)
+        sequence = parse_sequence(classifier.sequence, manifest, source=str(args.classifier))
+    known = {c.name: c for c in manifest.configurations}
+    candidates = [known[name] for name in classifier.configurations if name in known]
+    speeds = read_wheel_speeds(args.telemetry, manifest.n_wheels)
+    if speeds.shape[:2] != rates.shape[:2]:
+        raise TelemetryError(
+            f"{args.telemetry}: wheel speeds {speeds.shape} do not match rates {rates.shape}"
+        )
+    try:
+        return classify_telemetry(
+            manifest, sequence, t, rates, speeds, alpha=args.alpha, configurations=candidates
+        )
+    except ValueError as err:
+        raise TelemetryError(f"{args.telemetry}: {err}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m eval.identify", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -160,6 +236,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--telemetry", type=input_file, required=True, help="CSV t,wx,wy,wz (s, rad/s) or a simulate npz"
     )
+    p.add_argument(
+        "--method", choices=METHODS, default="softdtw",
+        help="softdtw: the soft-DTW barycenter classifier (default); lsq: least-squares inertia "
+        "estimate and the nearest configuration in Mahalanobis distance (needs wheel speeds)",
+    )  # fmt: skip
+    p.add_argument(
+        "--alpha", type=bounded_float(0.5), default=1e-3,
+        help="lsq: a configuration further than the chi-square quantile 1 - ALPHA is unknown "
+        "(default %(default)s)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("fit", help="build a classifier from labelled telemetry alone")
     p.add_argument("--telemetry", type=input_file, nargs="+", required=True, help="telemetry files")
@@ -205,11 +291,27 @@ def main(argv=None) -> int:
             return fit(args)
         classifier = BarycenterClassifier.load(args.classifier or args.run / "classifier.pt")
         t, rates = read_telemetry(args.telemetry)
-        series = telemetry_series(
-            t, rates, classifier.duration, classifier.sample_hz, classifier.rate_scale, str(args.telemetry)
-        )
-        results = classifier.classify(series)
-    except (TelemetryError, ClassifierError, UsageError, OSError) as err:
+        if args.method == "lsq":
+            results = classify_lsq(args, classifier, t, rates)
+        else:
+            series = telemetry_series(
+                t,
+                rates,
+                classifier.duration,
+                classifier.sample_hz,
+                classifier.rate_scale,
+                str(args.telemetry),
+            )
+            results = classifier.classify(series)
+    except (
+        TelemetryError,
+        ClassifierError,
+        UsageError,
+        RunError,
+        ManifestError,
+        SequenceError,
+        OSError,
+    ) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if args.json:
@@ -226,8 +328,14 @@ def main(argv=None) -> int:
             nearest = r["distances"][r["nearest"]]
             print(f"{head}configuration: unknown: nearest is {r['nearest']} at {nearest:.4g}, beyond "
                   f"the threshold {r['threshold']:.4g} calibrated on held-out responses")  # fmt: skip
+        measure = "soft-DTW" if args.method == "softdtw" else "Mahalanobis^2"
         for name, d in r["distances"].items():
-            print(f"    soft-DTW to {name}: {d:.4g}")
+            print(f"    {measure} to {name}: {d:.4g}")
+        if args.method == "lsq":
+            sigma = r["inertia_sigma"]
+            estimate = inertia_parameters(r["inertia"])
+            print("    inertia estimate (kg m^2, 1-sigma): " + ", ".join(
+                f"{k} {v:.6g} +- {sigma[k]:.3g}" for k, v in zip(PARAMETERS, estimate)))  # fmt: skip
         print(f"    threshold for a known configuration: {r['threshold']:.4g}")
     return 0
 

@@ -120,3 +120,32 @@ def test_fit_refuses_mismatched_labels_and_writes_nothing(classifiers, tmp_path,
     assert main(args) == 2
     assert "but the sequence runs from 0 to 40 s" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_lsq_method_identifies_and_estimates_the_inertia(classifiers, tmp_path, capsys):
+    """--method lsq on the same telemetry: the right configuration and the inertia with its 1-sigma;
+    a CSV without wheel speeds is refused by name."""
+    manifest, sequence, path = classifiers["deployer"]
+    for stage, config in enumerate(manifest.configurations):
+        telemetry = write_npz(tmp_path / f"s{stage}.npz", manifest, stage, sequence, seed=200 + stage)
+        args = ["classify", "--classifier", str(path), "--telemetry", str(telemetry), "--method", "lsq"]
+        assert main([*args, "--json"]) == 0
+        result = json.loads(capsys.readouterr().out)
+        assert result["configuration"] == config.name
+        truth = config.massprops.inertia
+        sigma = result["inertia_sigma"]
+        assert abs(result["inertia"][1][1] - truth[1, 1]) < 4 * sigma["Iyy"]
+        assert main(args) == 0
+        assert "inertia estimate (kg m^2, 1-sigma): Ixx" in capsys.readouterr().out
+    data = np.load(tmp_path / "s0.npz")
+    rows = np.column_stack([data["t"], data["omega_measured"][0]])
+    (tmp_path / "t.csv").write_text("t,wx,wy,wz\n" + "\n".join(",".join(map(str, r)) for r in rows))
+    assert main(["classify", "--classifier", str(path), "--telemetry", str(tmp_path / "t.csv"),
+                 "--method", "lsq"]) == 2  # fmt: skip
+    assert "missing column(s) ['wheel1'" in capsys.readouterr().err
+    wheels = ",".join(f"wheel{m + 1}" for m in range(manifest.n_wheels))
+    rows = np.column_stack([rows, data["wheel_speed"][0]])
+    (tmp_path / "w.csv").write_text(f"t,wx,wy,wz,{wheels}\n" + "\n".join(",".join(map(str, r)) for r in rows))
+    assert main(["classify", "--classifier", str(path), "--telemetry", str(tmp_path / "w.csv"),
+                 "--method", "lsq", "--json"]) == 0  # fmt: skip
+    assert json.loads(capsys.readouterr().out)["configuration"] == manifest.configurations[0].name

@@ -22,10 +22,10 @@ the manifest gives thrusters by position and force, their torque (r - c) x F nee
 mass c: each configuration is then tried with its own (``classify_telemetry``), so that the
 centre-of-mass shift after a release is a cue too. (Estimating c with the inertia is linear as
 well, but along the direction where a shift of c mimics a change of inertia, gyro noise in the
-regressors biases the joint estimate by metres on ``deployer6-single``.) The magnetorquer torque uses the commanded dipoles and the
-field in body axes along the attitude integrated from the gyro (from the simulator's identity
-start). Not modelled: the gyro bias (constant, it cancels in the differences and only enters the
-small gyroscopic terms) and the gyro noise inside those terms.
+regressors biases the joint estimate by metres on ``deployer6-single``.) The magnetorquer torque
+uses the commanded dipoles and the field in body axes along the attitude integrated from the gyro
+(from the simulator's identity start). Not modelled: the gyro bias (constant, it cancels in the
+differences and only enters the small gyroscopic terms) and the gyro noise inside those terms.
 
 The estimate's covariance is the posterior covariance of the linear model, multiplied by the
 residuals' reduced chi-square where the residuals say the noise is larger than modelled.
@@ -227,8 +227,8 @@ def estimate_inertia(
     A = torch.einsum("kn,rnip->rkip", weights, A).flatten(1, 2)  # (R, 3K, P)
     y = torch.einsum("kn,rni->rki", weights, impulse + known).flatten(1, 2)
     precision = torch.zeros(A.shape[-1], dtype=torch.float64)  # flat on the inertia
-    for first, width, sigma in ((6, 3, noise.disturbance_torque_sigma), (9, manifest.n_thrusters,
-                                                                         noise.thruster_scale_sigma)):  # fmt: skip
+    priors = ((6, 3, noise.disturbance_torque_sigma), (9, manifest.n_thrusters, noise.thruster_scale_sigma))
+    for first, width, sigma in priors:
         precision[first : first + width] = 1.0 / sigma**2 if sigma > 0 else 1e30
     inertia_p = torch.as_tensor(inertia_parameters(manifest.configurations[0].massprops.inertia)).expand(R, 6)
     sigma2 = max(manifest.gyro.noise_sigma, 1e-12) ** 2 / window  # a perfect gyro: least squares alone
@@ -269,12 +269,15 @@ def classify_telemetry(
     wheel_speed: np.ndarray,
     alpha: float = 1e-3,
     window: int = 5,
+    configurations=None,
 ) -> list[dict]:
     """Per telemetry series: the configuration nearest in Mahalanobis distance of the inertia
     estimate, "unknown" when even the nearest is beyond the chi-square quantile 1 - ``alpha``
     (6 degrees of freedom), with the estimate and its 1-sigma. Thrusters by position: each
-    configuration is tried with its own centre of mass, and the estimate is the nearest one's."""
-    names = [c.name for c in manifest.configurations]
+    configuration is tried with its own centre of mass, and the estimate is the nearest one's.
+    ``configurations``: the candidates (default: every configuration of the manifest)."""
+    configurations = list(manifest.configurations if configurations is None else configurations)
+    names = [c.name for c in configurations]
     R, C = len(rates), len(names)
     targets = torch.as_tensor(
         np.stack([inertia_parameters(c.massprops.inertia) for c in manifest.configurations])
@@ -283,7 +286,7 @@ def classify_telemetry(
         fit = estimate_inertia(manifest, sequence, t, rates, wheel_speed, window=window)
         parameters, covariance = fit.parameters[:, None], fit.covariance[:, None]  # (R, 1, ...)
     else:  # series r with configuration c's centre of mass at r * C + c
-        coms = np.tile(np.stack([c.massprops.com for c in manifest.configurations]), (R, 1))
+        coms = np.tile(np.stack([c.massprops.com for c in configurations]), (R, 1))
         fit = estimate_inertia(manifest, sequence, t, np.repeat(rates, C, 0), np.repeat(wheel_speed, C, 0),
                                com=coms, window=window)  # fmt: skip
         parameters, covariance = fit.parameters.unflatten(0, (R, C)), fit.covariance.unflatten(0, (R, C))
@@ -295,9 +298,11 @@ def classify_telemetry(
     for r in range(d2.shape[0]):
         nearest = int(torch.argmin(d2[r]))
         known = bool(d2[r, nearest] <= threshold)
+        others = sorted(float(v) for v in d2[r])
         sigma = own(covariance, r, nearest).diagonal().sqrt()
         results.append({
-            "configuration": names[nearest] if known else "unknown", "known": known, "nearest": names[nearest],
+            "configuration": names[nearest] if known else "unknown", "known": known,
+            "nearest": names[nearest], "margin": others[1] - others[0] if C > 1 else None,
             "distances": {name: float(v) for name, v in zip(names, d2[r])}, "threshold": threshold,
             "inertia": inertia_matrix(own(parameters, r, nearest)).tolist(),
             "inertia_sigma": dict(zip(PARAMETERS, sigma.tolist())),

@@ -1,6 +1,6 @@
 """Identify a deployer's configuration from gyro telemetry recorded while a sequence was fired.
 
-    python -m eval.identify classify --run DIR --telemetry FILE [--method softdtw|lsq] [--json]
+    python -m eval.identify classify --run DIR --telemetry FILE [--method softdtw|lsq|likelihood] [--json]
     python -m eval.identify classify --classifier classifier.pt --telemetry FILE [--json]
     python -m eval.identify fit --telemetry A.csv B.csv ... --labels NAME_A NAME_B ... --out classifier.pt
 
@@ -19,7 +19,11 @@ telemetry must hold them: ``wheel_speed`` in the npz, columns ``wheel1..wheelM``
 the body in the CSV) and the commanded sequence (the run's, or the one the classifier file was
 calibrated for, with its manifest); the answer is the configuration nearest in Mahalanobis
 distance, "unknown" beyond the chi-square quantile ``1 - --alpha``, and the estimate with its
-1-sigma, which also describes a configuration that is not in the manifest.
+1-sigma, which also describes a configuration that is not in the manifest. ``--method
+likelihood`` (``vecsim.multiple_model``) simulates every configuration under the sequence, with the
+response changes of each actuation error and of the initial rate, and answers the most likely
+given the gyro noise, "unknown" when even its chi-square statistic is beyond the quantile
+``1 - --alpha``; it needs no wheel speeds.
 
 ``fit`` builds a classifier from recorded, labelled responses alone (the paper's telemetry case,
 where the sequence cannot be changed): one barycenter per label, and the open-set threshold from
@@ -54,11 +58,12 @@ from vecsim.identification import BarycenterClassifier, ClassifierError, Telemet
 from vecsim.inertia_estimation import PARAMETERS, classify_telemetry, inertia_parameters
 from vecsim.limits import MAX_GAMMA
 from vecsim.manifest import ManifestError, load_manifest
+from vecsim.multiple_model import classify_by_likelihood
 from vecsim.scenario import load_scenario
 from vecsim.sequence import SequenceError, parse_sequence
 
 COLUMNS = ("t", "wx", "wy", "wz")
-METHODS = ("softdtw", "lsq")
+METHODS = ("softdtw", "lsq", "likelihood")
 
 
 def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -195,10 +200,12 @@ def fit(args) -> int:
     return 0
 
 
-def classify_lsq(args, classifier: BarycenterClassifier, t: np.ndarray, rates: np.ndarray) -> list[dict]:
-    """``--method lsq``: the sequence and manifest of the run (or of the classifier's calibration),
-    the wheel speeds of the telemetry, ``vecsim.inertia_estimation.classify_telemetry`` over the
-    classifier's configurations."""
+def classify_classical(
+    args, classifier: BarycenterClassifier, t: np.ndarray, rates: np.ndarray
+) -> list[dict]:
+    """``--method lsq`` (with the telemetry's wheel speeds) or ``likelihood``, over the classifier's
+    configurations, with the sequence and manifest of the run (or of the classifier's
+    calibration)."""
     if args.run is not None:
         run = load_run(args.run)
         manifest, sequence = run.manifest, run.sequence
@@ -206,22 +213,29 @@ def classify_lsq(args, classifier: BarycenterClassifier, t: np.ndarray, rates: n
         source = classifier.calibration.get("manifest")
         if not classifier.sequence or not isinstance(source, str):
             raise UsageError(
-                f"{args.classifier}: --method lsq needs the sequence and manifest the telemetry was recorded "
-                "with; this classifier file was fitted from telemetry alone and names neither (use --run)"
+                f"{args.classifier}: --method {args.method} needs the sequence and manifest the telemetry "
+                "was recorded with; this classifier file was fitted from telemetry alone and names neither "
+                "(use --run)"
             )
         manifest = load_manifest(source)
         sequence = parse_sequence(classifier.sequence, manifest, source=str(args.classifier))
     known = {c.name: c for c in manifest.configurations}
     candidates = [known[name] for name in classifier.configurations if name in known]
-    speeds = read_wheel_speeds(args.telemetry, manifest.n_wheels)
-    if speeds.shape[:2] != rates.shape[:2]:
-        raise TelemetryError(
-            f"{args.telemetry}: wheel speeds {speeds.shape} do not match rates {rates.shape}"
-        )
     try:
+        if args.method == "likelihood":
+            return classify_by_likelihood(
+                manifest, sequence, t, rates, alpha=args.alpha, configurations=candidates
+            )
+        speeds = read_wheel_speeds(args.telemetry, manifest.n_wheels)
+        if speeds.shape[:2] != rates.shape[:2]:
+            raise TelemetryError(
+                f"{args.telemetry}: wheel speeds {speeds.shape} do not match rates {rates.shape}"
+            )
         return classify_telemetry(
             manifest, sequence, t, rates, speeds, alpha=args.alpha, configurations=candidates
         )
+    except TelemetryError:
+        raise
     except ValueError as err:
         raise TelemetryError(f"{args.telemetry}: {err}") from None
 
@@ -239,11 +253,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--method", choices=METHODS, default="softdtw",
         help="softdtw: the soft-DTW barycenter classifier (default); lsq: least-squares inertia "
-        "estimate and the nearest configuration in Mahalanobis distance (needs wheel speeds)",
+        "estimate and the nearest configuration in Mahalanobis distance (needs wheel speeds); "
+        "likelihood: the configuration whose simulated response is the most likely (multiple models)",
     )  # fmt: skip
     p.add_argument(
         "--alpha", type=bounded_float(0.5), default=1e-3,
-        help="lsq: a configuration further than the chi-square quantile 1 - ALPHA is unknown "
+        help="lsq, likelihood: beyond the chi-square quantile 1 - ALPHA the answer is unknown "
         "(default %(default)s)",
     )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -291,8 +306,8 @@ def main(argv=None) -> int:
             return fit(args)
         classifier = BarycenterClassifier.load(args.classifier or args.run / "classifier.pt")
         t, rates = read_telemetry(args.telemetry)
-        if args.method == "lsq":
-            results = classify_lsq(args, classifier, t, rates)
+        if args.method != "softdtw":
+            results = classify_classical(args, classifier, t, rates)
         else:
             series = telemetry_series(
                 t,
@@ -326,16 +341,18 @@ def main(argv=None) -> int:
             print(f"{head}configuration: {r['configuration']} ({margin})")
         else:
             nearest = r["distances"][r["nearest"]]
+            origin = ("calibrated on held-out responses" if args.method == "softdtw"
+                      else f"the chi-square quantile at 1 - {args.alpha:g}")  # fmt: skip
             print(f"{head}configuration: unknown: nearest is {r['nearest']} at {nearest:.4g}, beyond "
-                  f"the threshold {r['threshold']:.4g} calibrated on held-out responses")  # fmt: skip
-        measure = "soft-DTW" if args.method == "softdtw" else "Mahalanobis^2"
+                  f"the threshold {r['threshold']:.4g}, {origin}")  # fmt: skip
+        measure = {"softdtw": "soft-DTW", "lsq": "Mahalanobis^2", "likelihood": "chi-square"}[args.method]
         for name, d in r["distances"].items():
             print(f"    {measure} to {name}: {d:.4g}")
         if args.method == "lsq":
             sigma = r["inertia_sigma"]
             estimate = inertia_parameters(r["inertia"])
             print("    inertia estimate (kg m^2, 1-sigma): " + ", ".join(
-                f"{k} {v:.6g} +- {sigma[k]:.3g}" for k, v in zip(PARAMETERS, estimate)))  # fmt: skip
+                f"{name} {v:.6g} +- {sigma[name]:.3g}" for name, v in zip(PARAMETERS, estimate)))  # fmt: skip
         print(f"    threshold for a known configuration: {r['threshold']:.4g}")
     return 0
 

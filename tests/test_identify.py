@@ -149,3 +149,25 @@ def test_lsq_method_identifies_and_estimates_the_inertia(classifiers, tmp_path, 
     assert main(["classify", "--classifier", str(path), "--telemetry", str(tmp_path / "w.csv"),
                  "--method", "lsq", "--json"]) == 0  # fmt: skip
     assert json.loads(capsys.readouterr().out)["configuration"] == manifest.configurations[0].name
+
+
+def test_likelihood_method_identifies_and_flags_a_much_heavier_payload(classifiers, tmp_path, capsys):
+    """--method likelihood: every configuration on noisy telemetry; P2 at 800 kg instead of 200 kg is
+    unknown (at 400 kg it is flagged in only some series: docs/RESULTS.md)."""
+    manifest, sequence, path = classifiers["deployer"]
+    for stage, config in enumerate(manifest.configurations):
+        telemetry = write_npz(tmp_path / f"s{stage}.npz", manifest, stage, sequence, seed=300 + stage)
+        assert main(["classify", "--classifier", str(path), "--telemetry", str(telemetry),
+                     "--method", "likelihood", "--json"]) == 0  # fmt: skip
+        assert json.loads(capsys.readouterr().out)["configuration"] == config.name
+    data = tomllib.loads(resolve_config_path("deployer").read_text())
+    data["payloads"]["P2"]["mass"] = 800.0
+    telemetry = write_npz(
+        tmp_path / "heavy.npz", parse_manifest(data, source="heavy.toml"), 0, sequence, seed=5
+    )
+    assert (
+        main(["classify", "--classifier", str(path), "--telemetry", str(telemetry), "--method", "likelihood"])
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "configuration: unknown" in text and "the chi-square quantile at 1 - 0.001" in text

@@ -1,0 +1,127 @@
+"""Multiple-model identification: which configuration's simulated response explains the telemetry.
+
+For each candidate configuration the commanded sequence is simulated without noise from the
+measured initial rate, and so, in the same batch, is one spacecraft per error source moved by its
+1-sigma from the manifest: each thruster's output, each wheel's voltage, each rod's dipole, each
+axis of the disturbance torque, and each axis of the initial rate (the measured first sample is off
+by the gyro bias and one sample of white noise). Both measured and simulated rates are taken
+relative to their first sample, which cancels the gyro bias. To first order in the errors the
+residual ``r = (w_m - w_m[0]) - (w_sim - w_sim[0])`` (3T numbers) is then Gaussian,
+
+    r ~ N(0, C),    C = sigma^2 I + D D^T,
+
+with ``D`` the response changes of the error sources (3T, P) plus, per axis, the white noise of the
+first sample, which every relative sample shares. The log-likelihood uses the Woodbury identity
+(P x P solves only). The most likely configuration is the answer; "unknown" when even its
+``r^T C^-1 r`` exceeds the chi-square quantile ``1 - alpha`` of 3T degrees of freedom.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import torch
+from scipy.stats import chi2
+
+from vecsim.dynamics import Plant, initial_state
+from vecsim.manifest import Manifest
+from vecsim.noise import draw_realisation
+from vecsim.rollout import gyro_period_steps, run_sequence
+from vecsim.sequence import Sequence
+
+ERROR_SOURCES = (  # realisation field, manifest sigma (noise.<name>), nominal value
+    ("thruster_scale", "thruster_scale_sigma"),
+    ("wheel_voltage_scale", "wheel_voltage_sigma"),
+    ("dipole_scale", "dipole_sigma"),
+    ("disturbance_torque", "disturbance_torque_sigma"),
+)
+
+
+def perturbations(manifest: Manifest) -> list[tuple[str, int, float]]:
+    """(realisation field, index, 1-sigma) of every error source with a sigma above zero, then the
+    initial rate's three axes (gyro bias and white noise of the first sample)."""
+    out = []
+    for field, sigma_name in ERROR_SOURCES:
+        sigma = getattr(manifest.noise, sigma_name)
+        width = {"thruster_scale": manifest.n_thrusters, "wheel_voltage_scale": manifest.n_wheels}.get(
+            field, 3
+        )
+        out += [(field, i, sigma) for i in range(width) if sigma > 0]
+    start = math.hypot(manifest.gyro.bias_sigma, manifest.gyro.noise_sigma)
+    return out + [("omega0", i, start) for i in range(3) if start > 0]
+
+
+def simulated_responses(manifest: Manifest, sequence: Sequence, configurations, omega0: torch.Tensor):
+    """Body rates (R, C, 1 + P, T, 3) rad/s relative to the first sample: for each of R initial rates
+    omega0 (R, 3) and C configurations, the nominal response, then one per ``perturbations``."""
+    moves = perturbations(manifest)
+    R, C, V = len(omega0), len(configurations), 1 + len(moves)
+    shape = (R, C, V)
+    nominal = draw_realisation(manifest, shape, None)
+    fields = {f.name: getattr(nominal, f.name).clone() for f in dataclasses.fields(nominal)}
+    fields["omega0"] = (
+        torch.as_tensor(omega0, dtype=torch.float64)[:, None, None, :].expand(shape + (3,)).clone()
+    )
+    for v, (field, index, sigma) in enumerate(moves, start=1):
+        fields[field][:, :, v, index] += sigma
+    realisation = dataclasses.replace(nominal, **fields)
+    inertia = torch.as_tensor(np.stack([c.massprops.inertia for c in configurations]))[None, :, None]
+    com = torch.as_tensor(np.stack([c.massprops.com for c in configurations]))[None, :, None]
+    plant = Plant.build(manifest, inertia.expand(shape + (3, 3)), realisation, com=com.expand(shape + (3,)))
+    state = initial_state(plant, realisation.omega0)
+    actions = torch.as_tensor(sequence.actions, dtype=torch.float64)
+    with torch.no_grad():
+        _, _, samples, _ = run_sequence(
+            plant, state, actions, sequence.durations, gyro_period_steps(manifest)
+        )
+    return samples.omega - samples.omega[..., :1, :]
+
+
+def classify_by_likelihood(
+    manifest: Manifest, sequence: Sequence, t: np.ndarray, rates: np.ndarray, alpha: float = 1e-3,
+    configurations=None,
+) -> list[dict]:  # fmt: skip
+    """Per telemetry series (rates (R, T, 3) rad/s at the manifest's gyro rate, t (T,) s from 0):
+    the most likely configuration, "unknown" when its chi-square statistic is beyond the quantile
+    1 - ``alpha``, the statistic and log-likelihood of every candidate (default: every
+    configuration of the manifest)."""
+    configurations = list(manifest.configurations if configurations is None else configurations)
+    names = [c.name for c in configurations]
+    rates = torch.as_tensor(rates, dtype=torch.float64)
+    responses = simulated_responses(manifest, sequence, configurations, rates[:, 0])  # (R, C, V, T', 3)
+    if responses.shape[-2] != rates.shape[-2]:
+        raise ValueError(
+            f"the sequence gives {responses.shape[-2]} gyro samples at {manifest.gyro.rate_hz:g} Hz, the "
+            f"telemetry {rates.shape[-2]}: not the telemetry of this sequence"
+        )
+    measured = (rates - rates[:, :1])[:, None, 1:]  # (R, 1, T - 1, 3): sample 0 is relative to itself
+    responses = responses[..., 1:, :]
+    sigma = manifest.gyro.noise_sigma
+    residual = (measured - responses[:, :, 0]).flatten(-2)  # (R, C, 3 (T - 1))
+    D = (responses[:, :, 1:] - responses[:, :, :1]).flatten(-2).transpose(-1, -2)  # (R, C, 3 (T - 1), P)
+    dims = residual.shape[-1]
+    first = torch.eye(3, dtype=torch.float64).repeat(dims // 3, 1) * sigma  # the first sample's white noise
+    D = torch.cat([D, first.expand(D.shape[:2] + first.shape)], -1)
+    noise = max(sigma, 1e-12) ** 2  # a perfect gyro: the error sources alone
+    small = torch.eye(D.shape[-1], dtype=torch.float64) + D.transpose(-1, -2) @ D / noise  # (R, C, P, P)
+    projected = D.transpose(-1, -2) @ residual[..., None]  # (R, C, P, 1)
+    quad = (residual**2).sum(-1) / noise - (projected * torch.linalg.solve(small, projected)).sum(
+        (-1, -2)
+    ) / noise**2
+    logdet = dims * math.log(noise) + torch.linalg.slogdet(small)[1]
+    loglik = -0.5 * (quad + logdet + dims * math.log(2 * math.pi))  # (R, C)
+    threshold = float(chi2.ppf(1.0 - alpha, dims))
+    results = []
+    for r in range(len(rates)):
+        best = int(torch.argmax(loglik[r]))
+        known = bool(quad[r, best] <= threshold)
+        ranked = sorted(loglik[r].tolist(), reverse=True)
+        results.append({
+            "configuration": names[best] if known else "unknown", "known": known, "nearest": names[best],
+            "margin": ranked[0] - ranked[1] if len(names) > 1 else None,
+            "distances": {n: float(q) for n, q in zip(names, quad[r])}, "threshold": threshold,
+            "log_likelihood": {n: float(v) for n, v in zip(names, loglik[r])},
+        })  # fmt: skip
+    return results

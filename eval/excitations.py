@@ -1,0 +1,75 @@
+"""Write a standard excitation (``vecsim.excitations``) as a folder that reads like a training run.
+
+    python -m eval.excitations prbs --manifest deployer6 --slots 5 --budget-s 20 --out runs/prbs-5
+
+``--out DIR`` gets ``config.json`` (the manifest and scenario), ``best_sequence.json`` and
+``classifier.pt`` (the soft-DTW classifier of the sequence, calibrated by simulation), so that
+``eval.identify --run``, ``eval.robustness --run``, ``eval.baselines --run`` and
+``vecsim.simulate --sequence DIR/best_sequence.json`` work on it unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from agents.config import make_run_config
+from vecsim.calibration import calibrate_classifier
+from vecsim.cli import UsageError, output_dir, positive_float, positive_int, seed_int, writable_dir
+from vecsim.excitations import KINDS, excitation, nominal_on_time
+from vecsim.manifest import Manifest, ManifestError, load_manifest
+from vecsim.scenario import ScenarioError, load_scenario
+from vecsim.sequence import Sequence, sequence_to_json
+
+
+def write_folder(out: Path, manifest: Manifest, scenario: str, sequence: Sequence, realisations: int) -> None:
+    """``out``: config.json, best_sequence.json and classifier.pt (module docstring)."""
+    config = make_run_config(scenario=scenario, manifest=manifest.source)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
+    classifier = calibrate_classifier(manifest, load_scenario(scenario), sequence, realisations=realisations)
+    classifier.save(out / "classifier.pt")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m eval.excitations", description=__doc__.split("\n\n")[0])
+    parser.add_argument("kind", choices=KINDS, help="prbs, 3211 (multi-step) or chirp (wheels only)")
+    parser.add_argument("--manifest", default="deployer", help="manifest name or file (default deployer)")
+    parser.add_argument("--scenario", default="speed", help="scenario of the classifier (default speed)")
+    parser.add_argument("--slots", type=positive_int, required=True, help="slots of the sequence")
+    parser.add_argument(
+        "--budget-s", type=positive_float, default=None,
+        help="thruster on-time at full output, summed over the thrusters, s (default: none, no thrusters)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=seed_int, default=0, help="prbs: where the shift register starts")
+    parser.add_argument(
+        "--axis", choices=("x", "y", "z"), default="y", help="3211: the body axis (default y)"
+    )
+    parser.add_argument(
+        "--realisations", type=positive_int, default=20,
+        help="noisy responses per configuration that calibrate the classifier (default 20)",
+    )  # fmt: skip
+    parser.add_argument("--out", type=output_dir, required=True, help="folder to write (module docstring)")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        manifest = load_manifest(args.manifest)
+        sequence = excitation(args.kind, manifest, args.slots, args.budget_s or 0.0, args.seed, args.axis)
+        writable_dir(args.out, "--out")
+        write_folder(args.out, manifest, args.scenario, sequence, args.realisations)
+    except (ManifestError, ScenarioError, UsageError, ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"{args.kind}: {args.slots} slots, thruster on-time {nominal_on_time(manifest, sequence):.1f} s "
+          f"commanded -> {args.out}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

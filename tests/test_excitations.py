@@ -1,0 +1,69 @@
+"""Standard excitations: slot counts, bounds and the propellant budget; the folder they write."""
+
+import json
+
+import numpy as np
+import pytest
+
+from eval.excitations import main
+from vecsim.action import ActionLayout, thruster_about
+from vecsim.excitations import KINDS, excitation, nominal_on_time, prbs_bits
+from vecsim.manifest import load_manifest
+from vecsim.simulate import simulate
+
+
+@pytest.mark.parametrize("name", ["deployer", "deployer6", "deployer6-single"])
+@pytest.mark.parametrize("kind", KINDS)
+def test_slots_bounds_and_budget_hold(name, kind):
+    manifest = load_manifest(name)
+    layout = ActionLayout.of(manifest)
+    low, high = (b.numpy() for b in layout.bounds())
+    for slots in (1, 3, manifest.simulation.max_slots):
+        for budget in (0.0, 5.0, 40.0):
+            sequence = excitation(kind, manifest, slots, budget)
+            assert len(sequence) == slots and sequence.actions.shape == (slots, layout.size)
+            assert (sequence.actions >= low).all() and (sequence.actions <= high).all()
+            assert np.allclose(sequence.durations, manifest.simulation.slot_duration)
+            assert nominal_on_time(manifest, sequence) <= budget + 1e-9
+            out = simulate(manifest, 0, sequence, realisations=1, seed=0, noise=False)
+            assert out["thruster_on_time"].sum() <= budget + 1e-6  # as simulated, with the valve lag
+    if kind != "chirp":  # the budget is spent where the pattern fires: all of it when it is small
+        assert nominal_on_time(manifest, excitation(kind, manifest, 5, 5.0)) == pytest.approx(5.0)
+
+
+def test_the_patterns_are_the_named_ones():
+    manifest = load_manifest("deployer")
+    layout = ActionLayout.of(manifest)
+    bits = prbs_bits(127 * 2, 1, 0)[:, 0]
+    assert bits[:127].sum() == 64 and np.array_equal(bits[:127], bits[127:])  # maximal length: period 127
+    multistep = excitation("3211", manifest, 8, budget_s=70.0)
+    plus, minus = thruster_about(manifest, "+y"), thruster_about(manifest, "-y")
+    duties = multistep.actions[:, layout.thrusters]
+    assert list(duties[:, plus] > 0) == [True, True, True, False, False, True, False, False]
+    assert list(duties[:, minus] > 0) == [False, False, False, True, True, False, True, False]
+    chirp = excitation("chirp", manifest, 6)
+    assert not chirp.actions[:, layout.thrusters].any() and np.abs(chirp.actions[:, layout.wheels]).max() <= 1
+
+
+def test_bad_arguments_are_refused_by_name():
+    manifest = load_manifest("deployer")
+    with pytest.raises(ValueError, match="excitation must be one of"):
+        excitation("sine", manifest, 3)
+    with pytest.raises(ValueError, match="--slots must be in 1..10"):
+        excitation("prbs", manifest, 11)
+    with pytest.raises(ValueError, match="less than one slot of the shortest pulse"):
+        excitation("prbs", manifest, 10, budget_s=1e-4)
+
+
+def test_the_folder_reads_like_a_run(tmp_path, capsys):
+    from eval.identify import main as identify
+
+    out = tmp_path / "prbs"
+    assert main(["prbs", "--slots", "4", "--budget-s", "20", "--realisations", "6", "--out", str(out)]) == 0
+    assert "prbs: 4 slots, thruster on-time" in capsys.readouterr().out
+    manifest = load_manifest("deployer")
+    np.savez(tmp_path / "t.npz", **simulate(manifest, 1, excitation("prbs", manifest, 4, 20.0), 1, seed=9))
+    assert identify(["classify", "--run", str(out), "--telemetry", str(tmp_path / "t.npz"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["configuration"] == manifest.configurations[1].name
+    assert main(["prbs", "--slots", "40", "--out", str(tmp_path / "x")]) == 2
+    assert "--slots must be in 1..10" in capsys.readouterr().err

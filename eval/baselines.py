@@ -13,6 +13,9 @@ every environment step spent on scoring counts against ``--budget-steps``.
 * ``all thrusters full`` and ``pitch thruster full``: hand-made; the first fires every thruster at
   once (the six couples of the shipped manifests cancel), the second the thruster of most +y
   (pitch) torque;
+* ``PRBS``, ``3-2-1-1`` and ``chirp``: the standard excitations of ``vecsim.excitations``, of
+  ``--excitation-slots`` slots (default max_slots) within ``--excitation-budget-s`` s of thruster
+  on-time (default 20), the multi-step about the pitch axis;
 * ``null``: no actuation;
 * ``PPO run``: the best sequence of a training run (``--run DIR``, its ``best_sequence.json``), scored
   the same way.
@@ -33,8 +36,9 @@ import numpy as np
 from agents.evaluate import score_sequences
 from eval.runs import RunError, load_run
 from vecsim.action import thruster_about
-from vecsim.cli import input_dir, positive_int, seed_int
+from vecsim.cli import input_dir, positive_float, positive_int, seed_int
 from vecsim.core import DeployerCore
+from vecsim.excitations import excitation
 from vecsim.manifest import ManifestError, load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
 
@@ -87,6 +91,10 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
     pitch = np.zeros((slots, width))
     pitch[:, thruster_about(manifest, "+y")] = 1.0
     fixed["pitch thruster full"] = pitch
+    for method, kind in (("PRBS", "prbs"), ("3-2-1-1", "3211"), ("chirp", "chirp")):
+        excited = excitation(kind, manifest, args.excitation_slots or slots, args.excitation_budget_s)
+        fixed[method] = np.zeros((slots, width))
+        fixed[method][: len(excited)] = excited.actions
     fixed["null"] = np.zeros((slots, width))
     if ppo_sequence is not None:
         seq = ppo_sequence.actions
@@ -125,6 +133,14 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--evals", type=positive_int, default=2, help="environments that score each sequence (default 2)"
     )
+    parser.add_argument(
+        "--excitation-slots", type=positive_int, default=None,
+        help="slots of the standard excitations (default: the manifest's max_slots)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--excitation-budget-s", type=positive_float, default=20.0,
+        help="thruster on-time of the standard excitations, s at full output over all thrusters (default 20)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=seed_int, default=0, help="seed of the searches and the environments")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     args = parser.parse_args(argv)

@@ -17,6 +17,9 @@ def test_baselines_small_budget(run_dir, capsys):
         "cross-entropy",
         "all thrusters full",
         "pitch thruster full",
+        "PRBS",
+        "3-2-1-1",
+        "chirp",
         "null",
         "PPO run",
     ]
@@ -26,5 +29,8 @@ def test_baselines_small_budget(run_dir, capsys):
     null = rows[methods.index("null")]
     assert null["thruster_on_time_s"] == 0.0 and null["wheel_energy_j"] == 0.0
     assert rows[0]["steps_used"] >= 8  # the searches spend their budget
+    for method in ("PRBS", "3-2-1-1"):  # the default budget of 20 s, times each thruster's output error
+        assert 0.0 < rows[methods.index(method)]["thruster_on_time_s"] <= 20.0 * 1.1
+    assert rows[methods.index("chirp")]["thruster_on_time_s"] == 0.0
     # the four-slot thruster sequence of the fixture fires thrusters, at most 4 slots x 5 s
     assert 0.0 < rows[methods.index("PPO run")]["thruster_on_time_s"] <= 20.0

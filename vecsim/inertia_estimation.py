@@ -14,7 +14,11 @@ the gyro noise, so the rows are the **filtered form**: the gyro samples are aver
 ``window`` samples, and each row is the difference of two adjacent window means, which is a
 hat-weighted sum of the interval equations above. Its noise, ``I (n_k+1 - n_k)`` with window-mean
 noise ``n_k`` of variance ``sigma^2 / window`` per axis, is correlated between neighbouring rows;
-the generalised least squares below uses that covariance exactly (with ``I`` from the pass before).
+the generalised least squares uses that covariance (with ``I`` the mean of the manifest's
+configurations). The same noise sits in the regressors (errors in variables), which would shrink
+the estimate; its expected contribution to the normal equations is taken off (bias-compensated
+least squares), at most half of the information where the sequence excites an axis little, so
+that a weak excitation (one slot) still leaves some shrinkage.
 
 Unknowns beside ``p`` (flat prior): the constant disturbance torque (3, prior N(0, sigma_d^2)),
 each thruster's output error (N, prior N(0, sigma_thr^2)), both from the manifest's [noise]. Where
@@ -165,15 +169,15 @@ def estimate_inertia(
     wheel_speed: np.ndarray,
     com=None,
     window: int = 5,
-    passes: int = 2,
 ) -> InertiaEstimate:
     """The inertia of each telemetry series.
 
     t (T,) s with sample 0 at t = 0 before any actuation, at the manifest's gyro rate; rates
     (R, T, 3) rad/s measured; wheel_speed (R, T, M) rad/s relative to the body; ``com`` (3,) or
-    (R, 3) m: the centre of mass that thrusters given by position act about. ``window``: gyro samples per
-    mean of the filtered form; ``passes``: generalised least-squares passes, each with the noise
-    covariance of the inertia of the pass before (the first: the manifest's first configuration).
+    (R, 3) m: the centre of mass that thrusters given by position act about. ``window``: gyro
+    samples per mean of the filtered form. The rows' noise covariance takes the inertia as the mean
+    of the manifest's configurations: from the estimate itself, it would feed back (an axis the
+    sequence barely excites would shrink, weigh its rows more, and shrink further).
     """
     dt_s = 1.0 / manifest.gyro.rate_hz
     sample_steps = steps_in(dt_s, manifest.simulation.dt)
@@ -230,26 +234,30 @@ def estimate_inertia(
     priors = ((6, 3, noise.disturbance_torque_sigma), (9, manifest.n_thrusters, noise.thruster_scale_sigma))
     for first, width, sigma in priors:
         precision[first : first + width] = 1.0 / sigma**2 if sigma > 0 else 1e30
-    inertia_p = torch.as_tensor(inertia_parameters(manifest.configurations[0].massprops.inertia)).expand(R, 6)
+    reference = np.mean([c.massprops.inertia for c in manifest.configurations], 0)
     sigma2 = max(manifest.gyro.noise_sigma, 1e-12) ** 2 / window  # a perfect gyro: least squares alone
     off = torch.ones(K - 1, dtype=torch.float64)
     band = 2.0 * torch.eye(K, dtype=torch.float64) - torch.diag(off, 1) - torch.diag(off, -1)
-    for _ in range(passes):
-        inertia = inertia_matrix(inertia_p)
-        S = sigma2 * inertia @ inertia.transpose(-1, -2)  # (R, 3, 3) noise of a window mean, times I
-        C = torch.einsum("kl,rij->rkilj", band, S).reshape(R, 3 * K, 3 * K)
-        L = torch.linalg.cholesky(C)
-        Aw = torch.linalg.solve_triangular(L, A, upper=False)
-        yw = torch.linalg.solve_triangular(L, y[..., None], upper=False)[..., 0]
-        P = Aw.transpose(-1, -2) @ Aw + torch.diag(precision)
-        # the gyro noise is in the regressors too (L(dw) p): E[E^T C^-1 E] is taken off, else the
-        # estimate shrinks (errors in variables), the more so the smaller the window
-        W = torch.cholesky_inverse(L).unflatten(-1, (K, 3)).unflatten(-3, (K, 3))  # (R, K, 3, K, 3)
-        bias = sigma2 * torch.einsum("kl,aip,rkilj,ajq->rpq", band, UNIT_OPERATORS, W, UNIT_OPERATORS)
-        corrected = P.clone()
-        corrected[:, :6, :6] -= bias
-        x = torch.linalg.solve(corrected, (Aw.transpose(-1, -2) @ yw[..., None]))[..., 0]
-        inertia_p = x[:, :6]
+    inertia = torch.as_tensor(reference, dtype=torch.float64)
+    S = sigma2 * inertia @ inertia.T  # (3, 3) noise of a window mean, times I
+    C = torch.einsum("kl,ij->kilj", band, S).reshape(3 * K, 3 * K).expand(R, -1, -1)
+    L = torch.linalg.cholesky(C)
+    Aw = torch.linalg.solve_triangular(L, A, upper=False)
+    yw = torch.linalg.solve_triangular(L, y[..., None], upper=False)[..., 0]
+    P = Aw.transpose(-1, -2) @ Aw + torch.diag(precision)
+    # the gyro noise is in the regressors too (L(dw) p): E[E^T C^-1 E] is taken off, else the
+    # estimate shrinks (errors in variables), the more so the smaller the window
+    W = torch.cholesky_inverse(L).unflatten(-1, (K, 3)).unflatten(-3, (K, 3))  # (R, K, 3, K, 3)
+    bias = sigma2 * torch.einsum("kl,aip,rkilj,ajq->rpq", band, UNIT_OPERATORS, W, UNIT_OPERATORS)
+    # where the sequence excites little, the correction would take most of the information
+    # (P - bias indefinite): it is scaled down to half of it, leaving some shrinkage there
+    chol = torch.linalg.cholesky(P[:, :6, :6])
+    half = torch.linalg.solve_triangular(chol, bias, upper=False)
+    share = torch.linalg.eigvalsh(torch.linalg.solve_triangular(chol, half.transpose(-1, -2), upper=False))
+    scale = (0.5 / share.amax(-1).clamp_min(1e-300)).clamp_max(1.0)
+    corrected = P.clone()
+    corrected[:, :6, :6] -= scale[:, None, None] * bias
+    x = torch.linalg.solve(corrected, (Aw.transpose(-1, -2) @ yw[..., None]))[..., 0]
     residual = yw - (Aw @ x[..., None])[..., 0]
     chi2_value = (residual**2).sum(-1) + (precision.clamp_max(1e20) * x**2).sum(-1)
     dof = max(3 * K - 6, 1)

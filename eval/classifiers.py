@@ -1,0 +1,136 @@
+"""Sequence x classifier: identification accuracy of soft-DTW, least squares and likelihood.
+
+    python -m eval.classifiers --runs runs/default runs/prbs-10 ... [--noise 1,2,4] [--series 10]
+        [--methods softdtw,lsq,likelihood] [--seed 0] [--json]
+
+Every folder is a training run or a folder of ``eval.excitations`` (config.json, best_sequence.json,
+classifier.pt). Its sequence is simulated (``vecsim.simulate``) at every candidate configuration,
+``--series`` noisy spacecraft each, with the sensor and the actuation noise both multiplied by each
+``--noise`` factor, and every response is classified by each method: ``softdtw``, the folder's
+classifier (calibrated at 1x); ``lsq``, the least-squares inertia estimate
+(``vecsim.inertia_estimation``); ``likelihood``, the multiple-model likelihood
+(``vecsim.multiple_model``). The classical methods assume the manifest's 1x noise too. For each:
+the accuracy of the nearest (most likely) configuration with its 95% Wilson interval, the share of
+responses the method's open set calls "unknown" (chi-square or calibrated threshold), and the
+sequence's slots, thruster on-time (s at full output, all thrusters) and wheel energy (J), the
+means of the 1x responses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from eval.robustness import wilson
+from eval.runs import RunError, load_run
+from vecsim.cli import UsageError, input_dir, number_list, positive_int, seed_int
+from vecsim.identification import telemetry_series
+from vecsim.inertia_estimation import classify_telemetry
+from vecsim.multiple_model import classify_by_likelihood
+from vecsim.noise import scale_noise
+from vecsim.scenario import candidate_stages
+from vecsim.simulate import simulate
+
+METHODS = ("softdtw", "lsq", "likelihood")
+COLUMNS = ["sequence", "method", "noise", "responses", "correct", "accuracy", "ci_low", "ci_high", "unknown",
+           "slots", "thruster_on_time_s", "wheel_energy_j"]  # fmt: skip
+
+
+def compare(folder: Path, noise: list[float], series: int, methods: list[str], seed: int) -> list[dict]:
+    """The rows (``COLUMNS``) of one folder."""
+    run = load_run(folder)
+    manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
+    stages = list(candidate_stages(run.scenario, manifest))
+    candidates = [manifest.configuration(s) for s in stages]
+    counts = {(m, k): [0, 0, 0] for m in methods for k in noise}
+    usage = []
+    for k in noise:
+        noisy = scale_noise(manifest, sensor=k, actuation=k)
+        for index, stage in enumerate(stages):
+            out = simulate(noisy, stage, sequence, realisations=series, seed=seed + 1000 * index)
+            if k == 1.0:
+                usage.append((out["thruster_on_time"].sum(-1).mean(), out["wheel_energy"].sum(-1).mean()))
+            t, rates = out["t"], out["omega_measured"]
+            for method in methods:
+                if method == "softdtw":
+                    x = telemetry_series(
+                        t, rates, classifier.duration, classifier.sample_hz, classifier.rate_scale
+                    )
+                    results = classifier.classify(x)
+                elif method == "lsq":
+                    results = classify_telemetry(manifest, sequence, t, rates, out["wheel_speed"],
+                                                 configurations=candidates)  # fmt: skip
+                else:
+                    results = classify_by_likelihood(manifest, sequence, t, rates, configurations=candidates)
+                tally = counts[(method, k)]
+                tally[0] += sum(r["nearest"] == candidates[index].name for r in results)
+                tally[1] += len(results)
+                tally[2] += sum(not r["known"] for r in results)
+    on_time, energy = (float(np.mean(u)) for u in zip(*usage)) if usage else (float("nan"),) * 2
+    rows = []
+    for (method, k), (correct, total, unknown) in counts.items():
+        low, high = wilson(correct, total)
+        rows.append({
+            "sequence": folder.name, "method": method, "noise": k, "responses": total, "correct": correct,
+            "accuracy": correct / total, "ci_low": low, "ci_high": high, "unknown": unknown / total,
+            "slots": len(sequence),
+            "thruster_on_time_s": on_time, "wheel_energy_j": energy,
+        })  # fmt: skip
+    return rows
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m eval.classifiers", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=input_dir, nargs="+", required=True, help="run or excitation folders")
+    parser.add_argument(
+        "--noise", type=number_list(), default=[1.0, 2.0, 4.0],
+        help="multipliers of the sensor and actuation noise together (default 1,2,4)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--series", type=positive_int, default=10, help="responses per configuration (default 10)"
+    )
+    parser.add_argument(
+        "--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)} (default all)"
+    )
+    parser.add_argument(
+        "--seed", type=seed_int, default=0, help="seed of the simulated responses (default 0)"
+    )
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    try:
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown or not methods:
+            raise UsageError(f"--methods: {unknown or methods} not among {', '.join(METHODS)}")
+        if 1.0 not in args.noise:
+            raise UsageError("--noise must include 1 (the sequence's usage is measured there)")
+        rows = [
+            row
+            for folder in args.runs
+            for row in compare(folder, args.noise, args.series, methods, args.seed)
+        ]
+    except (RunError, UsageError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print("| sequence | method | noise | accuracy (95% CI) | unknown | slots | thruster s | wheel J |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x | {r['accuracy']:.3f} "
+              f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['unknown']:.2f} | {r['slots']} | "
+              f"{r['thruster_on_time_s']:.1f} | {r['wheel_energy_j']:.0f} |")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""The sequence x classifier table: its rows and its refusals."""
+
+import json
+
+from eval.classifiers import COLUMNS, main
+from eval.excitations import main as excite
+
+
+def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys):
+    folder = tmp_path / "prbs-4"
+    assert (
+        excite(["prbs", "--slots", "4", "--budget-s", "20", "--realisations", "6", "--out", str(folder)]) == 0
+    )
+    capsys.readouterr()
+    assert main(["--runs", str(folder), "--series", "2", "--noise", "1,2", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["method"], r["noise"]) for r in rows] == [
+        (m, k) for m in ("softdtw", "lsq", "likelihood") for k in (1.0, 2.0)
+    ]
+    for row in rows:
+        assert list(row) == COLUMNS and row["responses"] == 2 * 3 and row["slots"] == 4
+        assert row["ci_low"] <= row["accuracy"] <= row["ci_high"] and 0 <= row["unknown"] <= 1
+        assert 0 < row["thruster_on_time_s"] <= 20 * 1.1
+    assert next(r for r in rows if r["method"] == "lsq" and r["noise"] == 1.0)["accuracy"] == 1.0
+    assert main(["--runs", str(folder), "--methods", "dtw"]) == 2
+    assert "--methods: ['dtw'] not among softdtw, lsq, likelihood" in capsys.readouterr().err
+    assert main(["--runs", str(folder), "--noise", "2"]) == 2
+    assert "--noise must include 1" in capsys.readouterr().err

@@ -5,7 +5,8 @@
 ``--out DIR`` gets ``config.json`` (the manifest and scenario), ``best_sequence.json`` and
 ``classifier.pt`` (the soft-DTW classifier of the sequence, calibrated by simulation), so that
 ``eval.identify --run``, ``eval.robustness --run``, ``eval.baselines --run`` and
-``vecsim.simulate --sequence DIR/best_sequence.json`` work on it unchanged.
+``vecsim.simulate --sequence DIR/best_sequence.json`` work on it unchanged. ``file --sequence F``
+writes the folder of any sequence file instead (a hand-made one, or another run's).
 """
 
 from __future__ import annotations
@@ -17,11 +18,19 @@ from pathlib import Path
 
 from agents.config import make_run_config
 from vecsim.calibration import calibrate_classifier
-from vecsim.cli import UsageError, output_dir, positive_float, positive_int, seed_int, writable_dir
+from vecsim.cli import (
+    UsageError,
+    input_file,
+    output_dir,
+    positive_float,
+    positive_int,
+    seed_int,
+    writable_dir,
+)
 from vecsim.excitations import KINDS, excitation, nominal_on_time
 from vecsim.manifest import Manifest, ManifestError, load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
-from vecsim.sequence import Sequence, sequence_to_json
+from vecsim.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
 
 
 def write_folder(out: Path, manifest: Manifest, scenario: str, sequence: Sequence, realisations: int) -> None:
@@ -36,10 +45,14 @@ def write_folder(out: Path, manifest: Manifest, scenario: str, sequence: Sequenc
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m eval.excitations", description=__doc__.split("\n\n")[0])
-    parser.add_argument("kind", choices=KINDS, help="prbs, 3211 (multi-step) or chirp (wheels only)")
+    parser.add_argument(
+        "kind", choices=(*KINDS, "file"),
+        help="prbs, 3211 (multi-step), chirp (wheels only), pitch (the +y thruster), or file (--sequence)",
+    )  # fmt: skip
+    parser.add_argument("--sequence", type=input_file, default=None, help="file: the sequence JSON to write")
     parser.add_argument("--manifest", default="deployer", help="manifest name or file (default deployer)")
     parser.add_argument("--scenario", default="speed", help="scenario of the classifier (default speed)")
-    parser.add_argument("--slots", type=positive_int, required=True, help="slots of the sequence")
+    parser.add_argument("--slots", type=positive_int, default=None, help="slots of the sequence")
     parser.add_argument(
         "--budget-s", type=positive_float, default=None,
         help="thruster on-time at full output, summed over the thrusters, s (default: none, no thrusters)",
@@ -60,13 +73,20 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         manifest = load_manifest(args.manifest)
-        sequence = excitation(args.kind, manifest, args.slots, args.budget_s or 0.0, args.seed, args.axis)
+        if (args.kind == "file") != (args.sequence is not None):
+            raise UsageError("--sequence goes with the kind file, and only with it")
+        if args.kind == "file":
+            sequence = load_sequence(args.sequence, manifest)
+        elif args.slots is None:
+            raise UsageError(f"{args.kind} needs --slots")
+        else:
+            sequence = excitation(args.kind, manifest, args.slots, args.budget_s or 0.0, args.seed, args.axis)
         writable_dir(args.out, "--out")
         write_folder(args.out, manifest, args.scenario, sequence, args.realisations)
-    except (ManifestError, ScenarioError, UsageError, ValueError, OSError) as err:
+    except (ManifestError, ScenarioError, SequenceError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(f"{args.kind}: {args.slots} slots, thruster on-time {nominal_on_time(manifest, sequence):.1f} s "
+    print(f"{args.kind}: {len(sequence)} slots, thruster on-time {nominal_on_time(manifest, sequence):.1f} s "
           f"commanded -> {args.out}")  # fmt: skip
     return 0
 

@@ -41,6 +41,8 @@ def test_the_patterns_are_the_named_ones():
     duties = multistep.actions[:, layout.thrusters]
     assert list(duties[:, plus] > 0) == [True, True, True, False, False, True, False, False]
     assert list(duties[:, minus] > 0) == [False, False, False, True, True, False, True, False]
+    pitch = excitation("pitch", manifest, 2, budget_s=10.0).actions[:, layout.thrusters]
+    assert (pitch[:, plus] == 1.0).all() and pitch.sum() == 2.0
     chirp = excitation("chirp", manifest, 6)
     assert not chirp.actions[:, layout.thrusters].any() and np.abs(chirp.actions[:, layout.wheels]).max() <= 1
 
@@ -67,3 +69,8 @@ def test_the_folder_reads_like_a_run(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["configuration"] == manifest.configurations[1].name
     assert main(["prbs", "--slots", "40", "--out", str(tmp_path / "x")]) == 2
     assert "--slots must be in 1..10" in capsys.readouterr().err
+    assert main(["prbs", "--out", str(tmp_path / "x")]) == 2
+    assert "prbs needs --slots" in capsys.readouterr().err
+    assert main(["file", "--sequence", str(out / "best_sequence.json"), "--realisations", "4",
+                 "--out", str(tmp_path / "copy")]) == 0  # fmt: skip
+    assert (tmp_path / "copy" / "best_sequence.json").read_text() == (out / "best_sequence.json").read_text()

@@ -12,7 +12,9 @@ so the excitations are built on the slot grid:
   then nothing): the thruster of most torque along +axis or -axis fires, and every wheel is driven
   by its spin axis's component along the axis;
 * ``chirp``: the wheels only (no propellant) on a swept cosine, from one cycle over the whole
-  sequence to the slot grid's Nyquist rate, each wheel a third of a cycle after the one before.
+  sequence to the slot grid's Nyquist rate, each wheel a third of a cycle after the one before;
+* ``pitch``: the hand-made sequence of ``eval.baselines``, the thruster of most torque about +y
+  firing in every slot.
 
 Where the budget is smaller than what the pattern would fire at full duty, every firing is
 scaled down to the same duty, and where that pulse would be shorter than the thrusters' minimum
@@ -28,7 +30,7 @@ from vecsim.action import AXES, ActionLayout, thruster_about
 from vecsim.manifest import Manifest
 from vecsim.sequence import Sequence
 
-KINDS = ("prbs", "3211", "chirp")
+KINDS = ("prbs", "3211", "chirp", "pitch")
 MULTISTEP = (1, 1, 1, -1, -1, 1, -1)  # 3-2-1-1 in slots
 
 
@@ -99,6 +101,10 @@ def excitation(
         thrusters[:] = thruster_duties(manifest, fires, budget_s)
         share = np.asarray(manifest.wheels.axes)[:, AXES.index(axis)]
         wheels[:] = signs[:, None] * share / max(np.abs(share).max(), 1e-12)
+    elif kind == "pitch":
+        fires = np.zeros(thrusters.shape, dtype=bool)
+        fires[:, thruster_about(manifest, "+y")] = True
+        thrusters[:] = thruster_duties(manifest, fires, budget_s)
     else:  # chirp: phase of a linear sweep from 1 / slots to 1/2 cycle per slot, sampled per slot
         k = np.arange(slots)
         f0, f1 = 1.0 / slots, 0.5

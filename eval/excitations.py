@@ -86,8 +86,9 @@ def main(argv=None) -> int:
     except (ManifestError, ScenarioError, SequenceError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(f"{args.kind}: {len(sequence)} slots, thruster on-time {nominal_on_time(manifest, sequence):.1f} s "
-          f"commanded -> {args.out}")  # fmt: skip
+    slots = f"{len(sequence)} slot{'s' * (len(sequence) != 1)}"
+    on_time = nominal_on_time(manifest, sequence)
+    print(f"{args.kind}: {slots}, thruster on-time {on_time:.1f} s commanded -> {args.out}")
     return 0
 
 

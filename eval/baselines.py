@@ -53,6 +53,15 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
     core = DeployerCore(manifest, scenario, pop * args.evals, seed=args.seed)
     single = DeployerCore(manifest, scenario, args.evals, seed=args.seed + 7)
     rows = []
+    kinds = (("PRBS", "prbs"), ("3-2-1-1", "3211"), ("chirp", "chirp"))
+    count, budget = args.excitation_slots or slots, args.excitation_budget_s
+    try:  # built first, so that a bad flag is refused before the searches spend their budget
+        excited = {method: excitation(kind, manifest, count, budget) for method, kind in kinds}
+    except ValueError as err:
+        message = (
+            str(err).replace("--slots", "--excitation-slots").replace("--budget-s", "--excitation-budget-s")
+        )
+        raise ValueError(message) from None
 
     def report(method, ret, detail, steps):
         rows.append({"method": method, "best_return": float(ret), **{k: float(v) for k, v in detail.items()},
@@ -91,10 +100,9 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
     pitch = np.zeros((slots, width))
     pitch[:, thruster_about(manifest, "+y")] = 1.0
     fixed["pitch thruster full"] = pitch
-    for method, kind in (("PRBS", "prbs"), ("3-2-1-1", "3211"), ("chirp", "chirp")):
-        excited = excitation(kind, manifest, args.excitation_slots or slots, args.excitation_budget_s)
+    for method, sequence in excited.items():
         fixed[method] = np.zeros((slots, width))
-        fixed[method][: len(excited)] = excited.actions
+        fixed[method][: len(sequence)] = sequence.actions
     fixed["null"] = np.zeros((slots, width))
     if ppo_sequence is not None:
         seq = ppo_sequence.actions

@@ -75,6 +75,8 @@ def main(argv=None) -> int:
         manifest = load_manifest(args.manifest)
         if (args.kind == "file") != (args.sequence is not None):
             raise UsageError("--sequence goes with the kind file, and only with it")
+        if args.kind == "file" and (args.slots, args.budget_s) != (None, None):
+            raise UsageError("file writes the sequence as it is: --slots and --budget-s do not apply")
         if args.kind == "file":
             sequence = load_sequence(args.sequence, manifest)
         elif args.slots is None:

@@ -236,6 +236,10 @@ def classify_classical(
         )
     except TelemetryError:
         raise
+    except torch.linalg.LinAlgError:
+        raise TelemetryError(
+            f"{args.telemetry}: the telemetry does not excite the inertia (singular normal equations)"
+        ) from None
     except ValueError as err:
         raise TelemetryError(f"{args.telemetry}: {err}") from None
 

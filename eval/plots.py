@@ -9,7 +9,9 @@ Writes, each 1000 x 700 pixels, with the run's folder name, scenario and manifes
   relative to the first, mrad/s), one colour per configuration (paper Figs. 6 and 8);
 * ``barycenters.png``: the classifier's barycenter of each configuration (paper Figs. 7 and 9);
 * ``reward.png`` and ``actuators.png``: mean episode reward against frames and the sequence's
-  actuator utilisation per slot (paper Figs. 11-16), from ``metrics.csv`` and ``best_sequence.json``.
+  actuator utilisation per slot (paper Figs. 11-16), from ``metrics.csv`` and ``best_sequence.json``;
+  a folder without ``metrics.csv`` (a designed sequence, ``agents.design``, or a standard
+  excitation, ``eval.excitations``) gets the other three.
 
 ``--prefix`` goes before each file name (``make figures`` writes every run's figures into one
 folder).
@@ -68,8 +70,8 @@ def main(argv=None) -> int:
             f"argument --prefix: a file name prefix (no path, at most 100 characters), got {args.prefix!r}"
         )
     try:
-        run = load_run(args.run, need=("config.json", "classifier.pt", "best_sequence.json", "metrics.csv"))
-        rows = read_metrics(args.run / "metrics.csv")
+        run = load_run(args.run)
+        rows = read_metrics(args.run / "metrics.csv")  # [] when there is none
         out = writable_dir(args.out or args.run, "--out")
         series, _ = sequence_responses(run.manifest, run.scenario, run.sequence, args.realisations, args.seed)
         clf = run.classifier
@@ -81,7 +83,10 @@ def main(argv=None) -> int:
         plot_series(series.numpy(), clf.configurations, clf.sample_hz, title, paths["responses"])
         plot_series(clf.barycenters.numpy()[:, None], clf.configurations, clf.sample_hz,
                     f"Soft-DTW barycenters of the configurations: {name}", paths["barycenters"])  # fmt: skip
-        plot_reward(rows, paths["reward"], name)
+        if rows:
+            plot_reward(rows, paths["reward"], name)
+        else:
+            del paths["reward"]
         plot_actuators(run.sequence, ActionLayout.of(run.manifest), paths["actuators"], name)
     except (RunError, UsageError, OSError, ValueError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)

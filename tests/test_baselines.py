@@ -34,3 +34,9 @@ def test_baselines_small_budget(run_dir, capsys):
     assert rows[methods.index("chirp")]["thruster_on_time_s"] == 0.0
     # the four-slot thruster sequence of the fixture fires thrusters, at most 4 slots x 5 s
     assert 0.0 < rows[methods.index("PPO run")]["thruster_on_time_s"] <= 20.0
+
+
+def test_bad_excitation_flags_are_refused_before_the_searches(run_dir, capsys):
+    args = ["--run", str(run_dir), "--budget-steps", "100000", "--excitation-slots", "11"]
+    assert main(args) == 2  # at once: the searches' budget is not spent first
+    assert "--excitation-slots must be in 1..10" in capsys.readouterr().err

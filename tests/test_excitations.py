@@ -53,6 +53,8 @@ def test_bad_arguments_are_refused_by_name():
         excitation("sine", manifest, 3)
     with pytest.raises(ValueError, match="--slots must be in 1..10"):
         excitation("prbs", manifest, 11)
+    with pytest.raises(ValueError, match="3211 fires thrusters: give it a thruster on-time budget"):
+        excitation("3211", manifest, 5)
     with pytest.raises(ValueError, match="less than one slot of the shortest pulse"):
         excitation("prbs", manifest, 10, budget_s=1e-4)
 
@@ -71,6 +73,21 @@ def test_the_folder_reads_like_a_run(tmp_path, capsys):
     assert "--slots must be in 1..10" in capsys.readouterr().err
     assert main(["prbs", "--out", str(tmp_path / "x")]) == 2
     assert "prbs needs --slots" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "file",
+                "--sequence",
+                str(out / "best_sequence.json"),
+                "--slots",
+                "3",
+                "--out",
+                str(tmp_path / "y"),
+            ]
+        )
+        == 2
+    )
+    assert "--slots and --budget-s do not apply" in capsys.readouterr().err
     assert main(["file", "--sequence", str(out / "best_sequence.json"), "--realisations", "4",
                  "--out", str(tmp_path / "copy")]) == 0  # fmt: skip
     assert (tmp_path / "copy" / "best_sequence.json").read_text() == (out / "best_sequence.json").read_text()

@@ -143,6 +143,15 @@ def test_lsq_method_identifies_and_estimates_the_inertia(classifiers, tmp_path, 
     assert main(["classify", "--classifier", str(path), "--telemetry", str(tmp_path / "t.csv"),
                  "--method", "lsq"]) == 2  # fmt: skip
     assert "missing column(s) ['wheel1'" in capsys.readouterr().err
+    flat = np.column_stack([data["t"], np.zeros((len(data["t"]), 3 + manifest.n_wheels))])
+    names = ",".join(f"wheel{m + 1}" for m in range(manifest.n_wheels))
+    (tmp_path / "flat.csv").write_text(
+        f"t,wx,wy,wz,{names}\n" + "\n".join(",".join(map(str, r)) for r in flat)
+    )
+    assert main(["classify", "--classifier", str(path), "--telemetry", str(tmp_path / "flat.csv"),
+                 "--method", "lsq"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "Traceback" not in err
     wheels = ",".join(f"wheel{m + 1}" for m in range(manifest.n_wheels))
     rows = np.column_stack([rows, data["wheel_speed"][0]])
     (tmp_path / "w.csv").write_text(f"t,wx,wy,wz,{wheels}\n" + "\n".join(",".join(map(str, r)) for r in rows))

@@ -112,3 +112,14 @@ def test_telemetry_off_the_gyro_clock_is_refused():
     out = simulate(manifest, 0, sequence, realisations=1, seed=0)
     with pytest.raises(ValueError, match="sampled every 0.1 s"):
         estimate_inertia(manifest, sequence, out["t"] * 1.5, out["omega_measured"], out["wheel_speed"])
+
+
+def test_a_reordered_subset_of_configurations_keeps_each_name_with_its_inertia():
+    manifest = load_manifest("deployer")
+    sequence = load_sequence(SEQUENCE, manifest)
+    out = simulate(manifest, 2, sequence, realisations=3, seed=1)
+    subset = [manifest.configurations[2], manifest.configurations[0]]
+    results = classify_telemetry(manifest, sequence, out["t"], out["omega_measured"], out["wheel_speed"],
+                                 configurations=subset)  # fmt: skip
+    assert [r["nearest"] for r in results] == [manifest.configurations[2].name] * 3
+    assert list(results[0]["distances"]) == [c.name for c in subset]

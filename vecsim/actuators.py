@@ -30,13 +30,19 @@ def thruster_torque(torque_matrix: torch.Tensor, output: torch.Tensor) -> torch.
     return (output[..., None, :] * torque_matrix).sum(-1)
 
 
-def pwm_on_time(duty: torch.Tensor, period: float, min_on_time: float) -> torch.Tensor:
+def pwm_on_time(
+    duty: torch.Tensor, period: float, min_on_time: float, smoothing: float = 0.0
+) -> torch.Tensor:
     """On-time (*S, N) s per PWM period for duties (*S, N) in [0, 1] (paper Eq. 8).
 
     A pulse shorter than ``min_on_time`` cannot open the valve and is dropped (Basilisk's
-    minimum on-time rule).
+    minimum on-time rule). ``smoothing`` > 0 (s) replaces that jump by the smooth surrogate
+    ``on * sigmoid((on - min_on_time) / smoothing)``, whose gradient leads a duty below the
+    threshold up to it (``agents.design``); 0 is the exact rule.
     """
     on = duty.clamp(0.0, 1.0) * period
+    if smoothing > 0.0:
+        return on * torch.sigmoid((on - min_on_time) / smoothing)
     return torch.where(on < min_on_time, torch.zeros_like(on), on)
 
 

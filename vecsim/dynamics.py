@@ -124,6 +124,7 @@ class Plant:
     max_dipole: float  # A m^2
     field_inertial: torch.Tensor  # (3,) T
     dt: float  # s
+    min_on_smoothing: float = 0.0  # s; > 0: the smooth surrogate of the minimum on-time (pwm_on_time)
 
     @property
     def batch_shape(self) -> torch.Size:
@@ -312,7 +313,7 @@ def step(plant: Plant, state: State, action: torch.Tensor, t_slot: float) -> tup
     duty, voltage, dipole = plant.split_action(action)
 
     # 1. thrusters: exact valve response to the PWM command; the body gets the step-mean torque
-    on_time = pwm_on_time(duty, plant.pwm_period, plant.min_on_time)
+    on_time = pwm_on_time(duty, plant.pwm_period, plant.min_on_time, plant.min_on_smoothing)
     valve, opening = valve_step(state.valve, on_time, t_slot, dt, plant.pwm_period, plant.valve_time_constant)
     output = opening * r.thruster_scale
     torque = thruster_torque(plant.thruster_matrix, output) + r.disturbance_torque

@@ -9,10 +9,11 @@ so the excitations are built on the slot grid:
   maximal-length 7-bit shift register (x^7 + x^6 + 1, period 127): a thruster fires or not, a wheel
   and a rod go to +1 or -1;
 * ``3211``: the multi-step 3-2-1-1 about one body ``axis`` (+ for 3 slots, - for 2, + for 1, - for 1,
-  then nothing): the thruster of most torque along +axis or -axis fires, and every wheel is driven
-  by its spin axis's component along the axis;
+  then nothing; with fewer than 7 slots, its first ones: 5 slots are the 3-2 part): the thruster of
+  most torque along +axis or -axis fires, and every wheel is driven so that its reaction on the
+  body adds to it (by its spin axis's component along the axis, negated);
 * ``chirp``: the wheels only (no propellant) on a swept cosine, from one cycle over the whole
-  sequence to the slot grid's Nyquist rate, each wheel a third of a cycle after the one before;
+  sequence to the slot grid's Nyquist rate, the M wheels 1/M of a cycle apart;
 * ``pitch``: the hand-made sequence of ``eval.baselines``, the thruster of most torque about +y
   firing in every slot.
 
@@ -79,6 +80,8 @@ def excitation(
         raise ValueError(f"--slots must be in 1..{manifest.simulation.max_slots} (max_slots), got {slots}")
     if not budget_s >= 0 or not np.isfinite(budget_s):
         raise ValueError(f"--budget-s must be a finite number >= 0, got {budget_s!r}")
+    if kind in ("3211", "pitch") and budget_s == 0:
+        raise ValueError(f"{kind} fires thrusters: give it a thruster on-time budget (--budget-s)")
     if axis not in AXES:
         raise ValueError(f"--axis must be one of {', '.join(AXES)}, got {axis!r}")
     layout = ActionLayout.of(manifest)
@@ -100,7 +103,7 @@ def excitation(
         fires[signs > 0, plus], fires[signs < 0, minus] = True, True
         thrusters[:] = thruster_duties(manifest, fires, budget_s)
         share = np.asarray(manifest.wheels.axes)[:, AXES.index(axis)]
-        wheels[:] = signs[:, None] * share / max(np.abs(share).max(), 1e-12)
+        wheels[:] = -signs[:, None] * share / max(np.abs(share).max(), 1e-12)  # the reaction is -g
     elif kind == "pitch":
         fires = np.zeros(thrusters.shape, dtype=bool)
         fires[:, thruster_about(manifest, "+y")] = True
@@ -110,7 +113,7 @@ def excitation(
         f0, f1 = 1.0 / slots, 0.5
         phase = 2 * np.pi * (f0 * k + (f1 - f0) * k**2 / (2 * max(slots - 1, 1)))
         m = np.arange(manifest.n_wheels)
-        wheels[:] = np.cos(phase[:, None] + 2 * np.pi * m[None] / 3)
+        wheels[:] = np.cos(phase[:, None] + 2 * np.pi * m[None] / manifest.n_wheels)
     np.clip(actions, *(b.numpy() for b in layout.bounds()), out=actions)
     return Sequence(actions=actions, durations=np.full(slots, manifest.simulation.slot_duration))
 

@@ -213,8 +213,9 @@ def estimate_inertia(
     field = torch.as_tensor(manifest.magnetorquers.field_inertial, dtype=torch.float64)
     b_body = rotate_to_body(gyro_attitude(w, dt_s), field)  # (R, T, 3)
     b_mid = 0.5 * (b_body[:, 1:] + b_body[:, :-1])
-    m_mtq = cross(dipole.expand(R, n, 3), b_mid) * dt_s  # (R, n, 3) N m s
-    known = m_mtq - (h[:, 1:] - h[:, :-1]) - trap(cross(w, h))  # (R, n, 3)
+    per_rod = cross(torch.diag_embed(dipole).expand(R, n, 3, 3).transpose(-1, -2), b_mid[:, :, None]) * dt_s
+    per_rod = per_rod.transpose(-1, -2)  # (R, n, 3, 3) N m s: column a is rod a's torque impulse
+    known = per_rod.sum(-1) - (h[:, 1:] - h[:, :-1]) - trap(cross(w, h))  # (R, n, 3)
     inertia_rows = inertia_operator(w[:, 1:] - w[:, :-1]) + trap(
         skew(w) @ inertia_operator(w)
     )  # (R, n, 3, 6)
@@ -224,14 +225,15 @@ def estimate_inertia(
     else:
         torques = torch.as_tensor(np.stack([thr.torque_about(c) for c in np.broadcast_to(com, (R, 3))]))
     per_thruster = openings[None, :, None, :] * torques[:, None]  # (R, n, 3, N) N m s at nominal output
-    A = torch.cat(
-        [inertia_rows, -dt_s * torch.eye(3, dtype=torch.float64).expand(R, n, 3, 3), -per_thruster], -1
-    )
+    steady = -dt_s * torch.eye(3, dtype=torch.float64).expand(R, n, 3, 3)
+    A = torch.cat([inertia_rows, steady, -per_thruster, -per_rod], -1)
     impulse = per_thruster.sum(-1)
     A = torch.einsum("kn,rnip->rkip", weights, A).flatten(1, 2)  # (R, 3K, P)
     y = torch.einsum("kn,rni->rki", weights, impulse + known).flatten(1, 2)
     precision = torch.zeros(A.shape[-1], dtype=torch.float64)  # flat on the inertia
-    priors = ((6, 3, noise.disturbance_torque_sigma), (9, manifest.n_thrusters, noise.thruster_scale_sigma))
+    N = manifest.n_thrusters
+    priors = ((6, 3, noise.disturbance_torque_sigma), (9, N, noise.thruster_scale_sigma),
+              (9 + N, 3, noise.dipole_sigma))  # fmt: skip
     for first, width, sigma in priors:
         precision[first : first + width] = 1.0 / sigma**2 if sigma > 0 else 1e30
     reference = np.mean([c.massprops.inertia for c in manifest.configurations], 0)
@@ -240,19 +242,20 @@ def estimate_inertia(
     band = 2.0 * torch.eye(K, dtype=torch.float64) - torch.diag(off, 1) - torch.diag(off, -1)
     inertia = torch.as_tensor(reference, dtype=torch.float64)
     S = sigma2 * inertia @ inertia.T  # (3, 3) noise of a window mean, times I
-    C = torch.einsum("kl,ij->kilj", band, S).reshape(3 * K, 3 * K).expand(R, -1, -1)
-    L = torch.linalg.cholesky(C)
+    L = torch.linalg.cholesky(torch.einsum("kl,ij->kilj", band, S).reshape(3 * K, 3 * K))  # one for all
     Aw = torch.linalg.solve_triangular(L, A, upper=False)
     yw = torch.linalg.solve_triangular(L, y[..., None], upper=False)[..., 0]
     P = Aw.transpose(-1, -2) @ Aw + torch.diag(precision)
     # the gyro noise is in the regressors too (L(dw) p): E[E^T C^-1 E] is taken off, else the
     # estimate shrinks (errors in variables), the more so the smaller the window
-    W = torch.cholesky_inverse(L).unflatten(-1, (K, 3)).unflatten(-3, (K, 3))  # (R, K, 3, K, 3)
-    bias = sigma2 * torch.einsum("kl,aip,rkilj,ajq->rpq", band, UNIT_OPERATORS, W, UNIT_OPERATORS)
-    # where the sequence excites little, the correction would take most of the information
-    # (P - bias indefinite): it is scaled down to half of it, leaving some shrinkage there
-    chol = torch.linalg.cholesky(P[:, :6, :6])
-    half = torch.linalg.solve_triangular(chol, bias, upper=False)
+    W = torch.cholesky_inverse(L).unflatten(-1, (K, 3)).unflatten(-3, (K, 3))  # (K, 3, K, 3)
+    bias = sigma2 * torch.einsum("kl,aip,kilj,ajq->pq", band, UNIT_OPERATORS, W, UNIT_OPERATORS)
+    # where the sequence excites little, the correction would take most of the information on p
+    # (the Schur complement: what is left once the other unknowns are estimated too): it is
+    # scaled down to half of that, and the shrinkage it leaves is added to the covariance
+    marginal = P[:, :6, :6] - P[:, :6, 6:] @ torch.linalg.solve(P[:, 6:, 6:], P[:, 6:, :6])
+    chol = torch.linalg.cholesky(marginal)
+    half = torch.linalg.solve_triangular(chol, bias.expand(R, 6, 6), upper=False)
     share = torch.linalg.eigvalsh(torch.linalg.solve_triangular(chol, half.transpose(-1, -2), upper=False))
     scale = (0.5 / share.amax(-1).clamp_min(1e-300)).clamp_max(1.0)
     corrected = P.clone()
@@ -263,6 +266,14 @@ def estimate_inertia(
     dof = max(3 * K - 6, 1)
     spread = torch.linalg.solve(corrected, torch.linalg.solve(corrected, P).transpose(-1, -2))
     covariance = spread[:, :6, :6] * (chi2_value / dof).clamp_min(1.0)[:, None, None]
+    pull = torch.zeros_like(x)
+    pull[:, :6] = (1.0 - scale)[:, None] * (bias @ x[:, :6, None])[
+        ..., 0
+    ]  # the uncorrected part of E[E^T W E] p
+    shrinkage = torch.linalg.solve(corrected, pull[..., None])[
+        :, :6, 0
+    ]  # estimate minus truth, to first order
+    covariance = covariance + shrinkage[:, :, None] * shrinkage[:, None, :]
     return InertiaEstimate(
         parameters=x[:, :6], covariance=covariance, disturbance=x[:, 6:9],
         thruster_error=x[:, 9 : 9 + manifest.n_thrusters], chi2=chi2_value, dof=dof,
@@ -287,9 +298,7 @@ def classify_telemetry(
     configurations = list(manifest.configurations if configurations is None else configurations)
     names = [c.name for c in configurations]
     R, C = len(rates), len(names)
-    targets = torch.as_tensor(
-        np.stack([inertia_parameters(c.massprops.inertia) for c in manifest.configurations])
-    )
+    targets = torch.as_tensor(np.stack([inertia_parameters(c.massprops.inertia) for c in configurations]))
     if manifest.thrusters.torque is not None:  # pure couples: one fit serves every configuration
         fit = estimate_inertia(manifest, sequence, t, rates, wheel_speed, window=window)
         parameters, covariance = fit.parameters[:, None], fit.covariance[:, None]  # (R, 1, ...)

@@ -6,14 +6,17 @@ measured initial rate, and so, in the same batch, is one spacecraft per error so
 axis of the disturbance torque, and each axis of the initial rate (the measured first sample is off
 by the gyro bias and one sample of white noise). Both measured and simulated rates are taken
 relative to their first sample, which cancels the gyro bias. To first order in the errors the
-residual ``r = (w_m - w_m[0]) - (w_sim - w_sim[0])`` (3T numbers) is then Gaussian,
+residual ``r = (w_m - w_m[0]) - (w_sim - w_sim[0])`` over samples 1..T-1 (3 (T - 1) numbers) is
+then Gaussian,
 
     r ~ N(0, C),    C = sigma^2 I + D D^T,
 
-with ``D`` the response changes of the error sources (3T, P) plus, per axis, the white noise of the
-first sample, which every relative sample shares. The log-likelihood uses the Woodbury identity
-(P x P solves only). The most likely configuration is the answer; "unknown" when even its
-``r^T C^-1 r`` exceeds the chi-square quantile ``1 - alpha`` of 3T degrees of freedom.
+with ``D`` the response changes of the error sources (3 (T - 1), P). Per axis, the first sample's
+white noise enters every relative sample both as itself and through the initial rate the
+simulation starts from, so one column holds both; the gyro bias moves the initial rate only. The
+log-likelihood uses the Woodbury identity (P x P solves only). The most likely configuration is
+the answer; "unknown" when even its ``r^T C^-1 r`` exceeds the chi-square quantile ``1 - alpha``
+of 3 (T - 1) degrees of freedom.
 """
 
 from __future__ import annotations
@@ -41,7 +44,8 @@ ERROR_SOURCES = (  # realisation field, manifest sigma (noise.<name>), nominal v
 
 def perturbations(manifest: Manifest) -> list[tuple[str, int, float]]:
     """(realisation field, index, 1-sigma) of every error source with a sigma above zero, then the
-    initial rate's three axes (gyro bias and white noise of the first sample)."""
+    initial rate's three axes, moved by the gyro's white noise (or by its bias, without noise): the
+    simulation starts from the measured first sample, off by one sample of noise and the bias."""
     out = []
     for field, sigma_name in ERROR_SOURCES:
         sigma = getattr(manifest.noise, sigma_name)
@@ -49,7 +53,7 @@ def perturbations(manifest: Manifest) -> list[tuple[str, int, float]]:
             field, 3
         )
         out += [(field, i, sigma) for i in range(width) if sigma > 0]
-    start = math.hypot(manifest.gyro.bias_sigma, manifest.gyro.noise_sigma)
+    start = manifest.gyro.noise_sigma or manifest.gyro.bias_sigma
     return out + [("omega0", i, start) for i in range(3) if start > 0]
 
 
@@ -89,6 +93,11 @@ def classify_by_likelihood(
     configuration of the manifest)."""
     configurations = list(manifest.configurations if configurations is None else configurations)
     names = [c.name for c in configurations]
+    period = 1.0 / manifest.gyro.rate_hz
+    if not np.allclose(np.diff(t), period, rtol=1e-6, atol=1e-9) or abs(t[0]) > 1e-9:
+        raise ValueError(
+            f"telemetry must start at t = 0 and be sampled every {period:g} s (the manifest's gyro)"
+        )
     rates = torch.as_tensor(rates, dtype=torch.float64)
     responses = simulated_responses(manifest, sequence, configurations, rates[:, 0])  # (R, C, V, T', 3)
     if responses.shape[-2] != rates.shape[-2]:
@@ -98,12 +107,17 @@ def classify_by_likelihood(
         )
     measured = (rates - rates[:, :1])[:, None, 1:]  # (R, 1, T - 1, 3): sample 0 is relative to itself
     responses = responses[..., 1:, :]
-    sigma = manifest.gyro.noise_sigma
+    sigma, bias = manifest.gyro.noise_sigma, manifest.gyro.bias_sigma
     residual = (measured - responses[:, :, 0]).flatten(-2)  # (R, C, 3 (T - 1))
     D = (responses[:, :, 1:] - responses[:, :, :1]).flatten(-2).transpose(-1, -2)  # (R, C, 3 (T - 1), P)
     dims = residual.shape[-1]
-    first = torch.eye(3, dtype=torch.float64).repeat(dims // 3, 1) * sigma  # the first sample's white noise
-    D = torch.cat([D, first.expand(D.shape[:2] + first.shape)], -1)
+    if sigma > 0:
+        # the first sample's noise n0 enters every relative sample twice, as -n0 and through the
+        # initial rate the simulation starts from (the omega0 columns, moved by sigma): one column
+        # per axis holds both; the bias moves the initial rate only, in columns of its own
+        first = torch.eye(3, dtype=torch.float64).repeat(dims // 3, 1) * sigma
+        start = D[..., -3:]
+        D = torch.cat([D[..., :-3], start + first, start * (bias / sigma)], -1)
     noise = max(sigma, 1e-12) ** 2  # a perfect gyro: the error sources alone
     small = torch.eye(D.shape[-1], dtype=torch.float64) + D.transpose(-1, -2) @ D / noise  # (R, C, P, P)
     projected = D.transpose(-1, -2) @ residual[..., None]  # (R, C, P, 1)

@@ -1,0 +1,283 @@
+"""Designing the actuation sequence by gradient, through the differentiable simulator.
+
+    python -m agents.design --manifest deployer --scenario speed [--max-slots 2] [--starts 3]
+        [--iterations 40] [--realisations 6] [--seed 0] --out runs/design
+
+The policy PPO learns sees only the slot index, so what it learns is an open-loop sequence. This
+command optimises that sequence directly, as classical optimal input design does. For each slot
+count K = 1..``--max-slots`` and each of ``--starts`` random starts, the actions (K, A) are kept
+within their bounds by ``a = low + (high - low) sigmoid(u)`` and ``u`` is raised by Adam on
+
+    J = smooth-min over configuration pairs (i, j) of log( D(m_i, m_j) / (s_i + s_j) )
+        - sum over slots of (a1 C_GT + a2 C_RW)
+
+with the responses of every configuration to the sequence simulated for ``--realisations`` noisy
+spacecraft each (the same draws at every iteration) and preprocessed as the classifier sees them
+(``vecsim.identification``): ``m_i`` the mean response of configuration i, ``s_i`` the mean soft-DTW
+divergence of its realisations from ``m_i``, ``D`` the soft-DTW divergence (``vecsim.softdtw``,
+exact gradients), the cost terms those of the scenario's Eq. 11.
+
+Switches: the thrusters' minimum on-time is a jump, so the gradient is taken through its smooth
+surrogate (``vecsim.actuators.pwm_on_time`` with ``smoothing``: a duty below the threshold is led
+up to it); the PWM edges make the torque piecewise linear in the duty, and autograd takes their
+one-sided slopes. Every candidate is then scored with the exact model and the real reward (the
+k-means F1 on fresh noise, ``agents.evaluate.score_sequences`` on ``--eval-envs`` environments), and
+the one of best Eq. 11 return is kept. ``--out`` gets the files of a training run that the other
+commands read: ``config.json``, ``best_sequence.json`` (cut where it identifies, as a run's),
+``classifier.pt``, ``design.csv`` (one row per candidate), ``objective.png``, ``actuators.png``
+and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import sys
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from agents.config import make_run_config
+from agents.evaluate import identifying_sequence, score_sequences
+from agents.figures import plot_actuators, pyplot
+from vecsim.action import ActionLayout
+from vecsim.calibration import calibrate_classifier
+from vecsim.cli import UsageError, output_dir, positive_float, positive_int, seed_int, writable_dir
+from vecsim.core import DeployerCore
+from vecsim.dynamics import Plant, initial_state
+from vecsim.identification import boxcar_means, relative_series
+from vecsim.manifest import Manifest, ManifestError, load_manifest
+from vecsim.noise import draw_realisation, measure_rates
+from vecsim.rollout import gyro_period_steps, run_sequence
+from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
+from vecsim.sequence import sequence_to_json
+from vecsim.softdtw import cdist_soft_dtw_normalized
+
+COLUMNS = ["slots", "start", "objective_first", "objective_last", "eval_return", "eval_f1", "eval_slots",
+           "eval_thruster_on_time_s", "eval_wheel_energy_j"]  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignProblem:
+    """Everything the objective needs that does not change while the actions do: a plant of
+    (C, R) spacecraft (C configurations, R noisy realisations each), the gyro noise draws, the
+    preprocessing and the scenario's cost weights."""
+
+    manifest: Manifest
+    scenario: Scenario
+    plant: Plant
+    realisations: int
+    noise_seed: int
+    smoothing: float
+
+    @classmethod
+    def build(cls, manifest: Manifest, scenario: Scenario, realisations: int, seed: int, smoothing: float):
+        stages = list(candidate_stages(scenario, manifest))
+        configs = [manifest.configuration(s) for s in stages]
+        shape = (len(configs), realisations)
+        realisation = draw_realisation(manifest, shape, torch.Generator().manual_seed(seed))
+        inertia = torch.as_tensor(np.stack([c.massprops.inertia for c in configs]))[:, None].expand(
+            shape + (3, 3)
+        )
+        com = torch.as_tensor(np.stack([c.massprops.com for c in configs]))[:, None].expand(shape + (3,))
+        plant = dataclasses.replace(
+            Plant.build(manifest, inertia, realisation, com=com), min_on_smoothing=smoothing
+        )
+        return cls(manifest, scenario, plant, realisations, seed + 1, smoothing)
+
+    def responses(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Classifier series (C, R, T, 3) of ``actions`` (K, A), and the usage: thruster on-time
+        (C, R, N) s and wheel energy (C, R, M) J."""
+        slots = actions.shape[0]
+        durations = [self.manifest.simulation.slot_duration] * slots
+        state = initial_state(self.plant, self.plant.realisation.omega0)
+        every = gyro_period_steps(self.manifest)
+        _, _, samples, usage = run_sequence(self.plant, state, actions, durations, every)
+        rates = measure_rates(samples.omega, self.plant.realisation.gyro_bias, self.manifest.gyro.noise_sigma,
+                              torch.Generator().manual_seed(self.noise_seed))  # fmt: skip
+        clf = self.scenario.classifier
+        per_mean = round(self.manifest.gyro.rate_hz / clf.sample_hz)
+        series = relative_series(boxcar_means(rates[..., 1:, :], per_mean), clf.rate_scale)
+        return series, usage.thruster_on_time, usage.wheel_energy
+
+    def objective(self, actions: torch.Tensor, temperature: float = 0.3) -> torch.Tensor:
+        """J (module docstring) of ``actions`` (K, A), a 0-dim tensor."""
+        series, on_time, energy = self.responses(actions)
+        gamma = self.scenario.classifier.gamma
+        means = series.mean(1)  # (C, T, 3)
+        between = cdist_soft_dtw_normalized(means, None, gamma)  # (C, C)
+        spread = cdist_soft_dtw_normalized(series, means[:, None], gamma)[..., 0].mean(-1)  # (C,)
+        i, j = torch.triu_indices(len(means), len(means), 1)
+        ratio = between[i, j].clamp_min(1e-12) / (spread[i] + spread[j]).clamp_min(1e-12)
+        separation = -temperature * torch.logsumexp(-torch.log(ratio) / temperature, 0)
+        sim, wheels, rew = self.manifest.simulation, self.manifest.wheels, self.scenario.reward
+        thruster_cost = on_time.sum(-1).mean() / (self.manifest.n_thrusters * sim.slot_duration)
+        wheel_norm = self.manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
+        wheel_cost = energy.abs().sum(-1).mean() / wheel_norm
+        return separation - rew.a1 * thruster_cost - rew.a2 * wheel_cost
+
+
+def bounded(u: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """Actions within [low, high] of unconstrained ``u``: low + (high - low) sigmoid(u)."""
+    return low + (high - low) * torch.sigmoid(u)
+
+
+def optimise(problem: DesignProblem, slots: int, iterations: int, lr: float, generator, bar=None):
+    """Adam on J from a random start; returns (actions (K, A), J at the start, J at the end)."""
+    low, high = ActionLayout.of(problem.manifest).bounds()
+    u = torch.randn(slots, low.numel(), generator=generator, dtype=torch.float64).requires_grad_()
+    optimiser = torch.optim.Adam([u], lr=lr)
+    first = last = None
+    for _ in range(iterations):
+        optimiser.zero_grad()
+        value = problem.objective(bounded(u, low, high))
+        (-value).backward()
+        optimiser.step()
+        last = value.item()
+        first = last if first is None else first
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(J=f"{last:.3f}")
+    with torch.no_grad():
+        actions = bounded(u, low, high)
+        last = float(problem.objective(actions))
+    return actions.detach(), first, last
+
+
+def design(args) -> dict:
+    manifest, scenario = load_manifest(args.manifest), load_scenario(args.scenario)
+    max_slots = args.max_slots or manifest.simulation.max_slots
+    if max_slots > manifest.simulation.max_slots:
+        raise UsageError(
+            f"--max-slots {max_slots} is more than the manifest's max_slots {manifest.simulation.max_slots}"
+        )
+    torch.manual_seed(args.seed)
+    problem = DesignProblem.build(manifest, scenario, args.realisations, args.seed, args.smoothing)
+    generator = torch.Generator().manual_seed(args.seed)
+    candidates, rows = [], []
+    start_time = time.perf_counter()
+    total = max_slots * args.starts * args.iterations
+    width = ActionLayout.of(manifest).size
+    with tqdm(total=total, unit="step", disable=args.no_progress, desc="design") as bar:
+        scorer = DeployerCore(manifest, scenario, args.eval_envs, seed=args.seed + 1)
+        best = -np.inf
+        for slots in range(1, max_slots + 1):
+            for start in range(args.starts):
+                actions, first, last = optimise(problem, slots, args.iterations, args.lr, generator, bar)
+                padded = torch.zeros(manifest.simulation.max_slots, width, dtype=torch.float64)
+                padded[:slots] = actions
+                scorer.seed(args.seed + 1)  # every candidate meets the same noise
+                ret, details, steps = score_sequences(scorer, padded.numpy()[None], args.eval_envs)
+                best = max(best, float(ret[0]))
+                bar.set_postfix(J=f"{last:.3f}", best_return=f"{best:.3f}")
+                candidates.append(padded)
+                rows.append({"slots": slots, "start": start, "objective_first": first, "objective_last": last,
+                             "eval_return": float(ret[0]), "eval_f1": float(details[0]["f1"]),
+                             "eval_slots": steps / args.eval_envs,
+                             "eval_thruster_on_time_s": float(details[0]["thruster_on_time_s"]),
+                             "eval_wheel_energy_j": float(details[0]["wheel_energy_j"])})  # fmt: skip
+    wall = time.perf_counter() - start_time
+    pick = max(range(len(rows)), key=lambda k: (rows[k]["eval_return"], -k))  # the first, on a tie
+    fresh = DeployerCore(manifest, scenario, args.eval_envs, seed=args.seed + 2)
+    sequence, score = identifying_sequence(candidates[pick], fresh)
+    classifier = calibrate_classifier(
+        manifest, scenario, sequence, realisations=scenario.classifier.realisations
+    )
+    write_outputs(args, manifest, scenario, sequence, classifier, rows)
+    summary = {"candidates": len(rows), "best": pick, "best_slots_designed": rows[pick]["slots"],
+               "best_eval_return": rows[pick]["eval_return"], "slots": len(sequence), **score,
+               "held_out_accuracy": classifier.calibration["held_out_accuracy"], "wall_s": wall}  # fmt: skip
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def write_outputs(args, manifest, scenario, sequence, classifier, rows) -> None:
+    """config.json, best_sequence.json, classifier.pt, design.csv and the two figures."""
+    out = args.out
+    config = make_run_config(scenario=scenario.source, manifest=manifest.source, seed=args.seed)
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
+    classifier.save(out / "classifier.pt")
+    with open(out / "design.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    title = f"{out.name} ({scenario.name}, {manifest.name})"
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for slots in sorted({r["slots"] for r in rows}):
+        mine = [r for r in rows if r["slots"] == slots]
+        ax.plot(
+            [r["objective_last"] for r in mine], [r["eval_return"] for r in mine], "o", label=f"{slots} slots"
+        )
+    ax.set_xlabel("objective J after the optimisation")
+    ax.set_ylabel("Eq. 11 return on the scoring environments")
+    ax.set_title(f"Designed sequences: {title}")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "objective.png", dpi=100)
+    plt.close(fig)
+    plot_actuators(sequence, ActionLayout.of(manifest), out / "actuators.png", title)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m agents.design", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--manifest", default="deployer", help="manifest name or file (default deployer)")
+    parser.add_argument(
+        "--scenario", default="speed", help="scenario: reward weights and classifier (default speed)"
+    )
+    parser.add_argument(
+        "--max-slots", type=positive_int, default=2, help="design sequences of 1..K slots (default 2)"
+    )
+    parser.add_argument(
+        "--starts", type=positive_int, default=3, help="random starts per slot count (default 3)"
+    )
+    parser.add_argument(
+        "--iterations", type=positive_int, default=40, help="Adam steps per start (default 40)"
+    )
+    parser.add_argument("--lr", type=positive_float, default=0.2, help="Adam step size on u (default 0.2)")
+    parser.add_argument(
+        "--realisations", type=positive_int, default=6,
+        help="noisy spacecraft per configuration in the objective (default 6)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--smoothing", type=positive_float, default=0.005,
+        help="s; width of the smooth surrogate of the minimum on-time in the gradient (default 0.005)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--eval-envs", type=positive_int, default=8, help="environments that score each candidate (default 8)"
+    )
+    parser.add_argument(
+        "--seed", type=seed_int, default=0, help="seed of the starts and the noise (default 0)"
+    )
+    parser.add_argument("--out", type=output_dir, required=True, help="output folder (module docstring)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        writable_dir(args.out, "--out")
+        summary = design(args)
+    except (ManifestError, ScenarioError, UsageError, ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    slots = f"{summary['slots']} slot{'s' * (summary['slots'] != 1)}"
+    slots = f"{summary['slots']} slot{'s' * (summary['slots'] != 1)}"
+    print(f"designed {summary['candidates']} sequences in {summary['wall_s']:.0f} s -> {args.out}")
+    print(
+        f"best: {slots}, return {summary['best_eval_return']:.3f} on the scoring environments, "
+        f"F1 {summary['f1']:.3f} on {args.eval_envs} fresh ones, thruster on-time "
+        f"{summary['thruster_on_time_s']:.1f} s, wheel energy {summary['wheel_energy_j']:.0f} J"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""Sequence design by gradient: exact gradients, an objective that rises, files that round-trip."""
+
+import json
+
+import pytest
+import torch
+
+from agents.design import DesignProblem, bounded, main
+from vecsim.action import ActionLayout
+from vecsim.manifest import load_manifest
+from vecsim.scenario import load_scenario
+
+
+def test_gradients_match_central_differences_through_every_actuator():
+    """Double precision, one slot: d J / d u of a thruster duty (between PWM kinks), a wheel
+    voltage and a rod dipole equal central differences."""
+    manifest = load_manifest("deployer")
+    problem = DesignProblem.build(manifest, load_scenario("speed"), 2, seed=0, smoothing=0.005)
+    layout = ActionLayout.of(manifest)
+    low, high = layout.bounds()
+    target = torch.full((1, layout.size), 0.5, dtype=torch.float64)
+    target[0, layout.thrusters] = torch.tensor([0.3, 0.7, 0.5, 0.1, 0.9, 0.3])  # off the kinks at 0.2 k
+    target[0, layout.wheels] = torch.tensor([0.6, 0.3, 0.8, 0.45])
+    u = torch.logit(target).requires_grad_()
+    problem.objective(bounded(u, low, high)).backward()
+    for k in (1, layout.wheels.start + 2, layout.magnetorquers.start + 1):
+        h = 1e-5
+        with torch.no_grad():
+            up, down = u.clone(), u.clone()
+            up[0, k] += h
+            down[0, k] -= h
+            fd = (problem.objective(bounded(up, low, high)) - problem.objective(bounded(down, low, high))) / (
+                2 * h
+            )
+        assert u.grad[0, k].item() == pytest.approx(fd.item(), rel=1e-5, abs=1e-9), k
+
+
+@pytest.mark.slow
+def test_a_small_design_identifies_and_its_files_round_trip(tmp_path, capsys):
+    from eval.identify import main as identify
+    from vecsim.simulate import main as simulate
+
+    out = tmp_path / "design"
+    args = ["--max-slots", "1", "--starts", "1", "--iterations", "40", "--no-progress", "--out", str(out)]
+    assert main(args) == 0
+    assert "designed 1 sequences" in capsys.readouterr().out
+    rows = (out / "design.csv").read_text().splitlines()[1:]
+    for row in rows:  # the objective rose on every start
+        first, last = (float(v) for v in row.split(",")[2:4])
+        assert last > first
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["f1"] == 1.0 and summary["slots"] == 1
+    manifest = load_manifest("deployer")
+    slots = json.loads((out / "best_sequence.json").read_text())
+    for slot in slots:  # within the bounds, exactly
+        for name, (_, lo, hi) in ActionLayout.of(manifest).groups().items():
+            assert all(lo <= v <= hi for v in slot[name])
+    telemetry = tmp_path / "t.npz"
+    assert simulate(["--manifest", "deployer", "--stage", "2", "--sequence", str(out / "best_sequence.json"),
+                     "--realisations", "1", "--seed", "4", "--out", str(telemetry)]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert identify(["classify", "--run", str(out), "--telemetry", str(telemetry), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["configuration"] == manifest.configurations[2].name
+
+
+def test_bad_arguments_are_refused(tmp_path, capsys):
+    assert main(["--max-slots", "20", "--out", str(tmp_path / "x")]) == 2
+    assert "--max-slots 20 is more than the manifest's max_slots 10" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--starts", "0", "--out", str(tmp_path / "x")])
+    assert "--starts" in capsys.readouterr().err
+    assert main(["--scenario", "nosuch", "--out", str(tmp_path / "x")]) == 2
+    assert "nosuch" in capsys.readouterr().err

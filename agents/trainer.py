@@ -20,9 +20,9 @@ Evaluation: after every update the deterministic policy's sequence is scored on 
 fixed environments (seed + 1, re-seeded each time, so every update meets the same noise) by its
 Eq. 11 return (``agents.evaluate.evaluate_sequence``), as Stable-Baselines3's ``EvalCallback``
 does, and so are the ``eval_candidates`` best whole episodes of the rollout: the policy sees only
-the slot index, so each sampled episode is an open-loop sequence too, and with the wide Gaussian
-that the entropy bonus keeps, the samples that fire their actuators at the ends of the box can
-identify where the mean, inside it, does not. The run keeps the sequence of the highest return
+the slot index, so each sampled episode is an open-loop sequence too, and under the wide Gaussian
+that the entropy bonus keeps, sampled episodes can identify where the mean does not
+(docs/TRAINING.md). The run keeps the sequence of the highest return
 (the first, on a tie; in the checkpoint too) with its update's networks and hands it back,
 whatever the later updates do. Its own score comes from other environments (seed + 2), not the
 ones that chose it.

@@ -15,6 +15,7 @@ import torch
 
 from vecsim.core import DeployerCore
 from vecsim.identification import BarycenterClassifier
+from vecsim.limits import MAX_SPACECRAFT
 from vecsim.manifest import Manifest
 from vecsim.scenario import Scenario, candidate_stages
 from vecsim.sequence import Sequence, sequence_to_json
@@ -32,6 +33,12 @@ def sequence_responses(
     )
     # environment 0 draws the same noise in any batch; a second one lets the simulator's compiled
     # step for two or more environments serve here (one alone compiles another)
+    spacecraft = len(candidate_stages(scenario, manifest)) * realisations
+    if 2 * spacecraft > MAX_SPACECRAFT:
+        raise ValueError(
+            f"{realisations} realisations of every configuration are {spacecraft:,} spacecraft; at most "
+            f"{MAX_SPACECRAFT // 2:,} fit in memory here (they are simulated beside as many more)"
+        )
     core = DeployerCore(manifest, wide, num_envs=2, seed=seed)
     core.reset()
     for action in sequence.actions:

@@ -110,6 +110,7 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
         padded[: len(seq)] = seq
         fixed["PPO run"] = padded
     for method, sequence in fixed.items():
+        single.seed(args.seed + 7)  # every fixed sequence meets the same noise
         ret, det, steps = score_sequences(single, sequence[None], args.evals)
         report(method, ret[0], det[0], steps)
     return rows

@@ -54,8 +54,8 @@ def test_layers_import_downwards_only():
 VECSIM_ORDER = [
     "limits", "files", "cli", "action", "massprops", "manifest", "scenario", "noise", "actuators", "dynamics",
     "rollout",
-    "sequence", "simulate", "softdtw", "barycenter", "clustering", "scoring", "identification", "clusterers",
-    "core", "calibration", "env", "gym_env",
+    "sequence", "simulate", "excitations", "inertia_estimation", "multiple_model", "softdtw", "barycenter",
+    "clustering", "scoring", "identification", "clusterers", "core", "calibration", "env", "gym_env",
 ]  # fmt: skip
 
 

@@ -21,7 +21,7 @@ Switches: the thrusters' minimum on-time is a jump, so the gradient is taken thr
 surrogate (``vecsim.actuators.pwm_on_time`` with ``smoothing``: a duty below the threshold is led
 up to it); the PWM edges make the torque piecewise linear in the duty, and autograd takes their
 one-sided slopes. Every candidate is then scored with the exact model and the real reward (the
-k-means F1 on fresh noise, ``agents.evaluate.score_sequences`` on ``--eval-envs`` environments), and
+k-means F1 on fresh noise, ``agents.evaluate.evaluate_sequence`` on ``--eval-envs`` environments), and
 the one of best Eq. 11 return is kept. ``--out`` gets the files of a training run that the other
 commands read: ``config.json``, ``best_sequence.json`` (cut where it identifies, as a run's),
 ``classifier.pt``, ``design.csv`` (one row per candidate), ``objective.png``, ``actuators.png``
@@ -42,7 +42,7 @@ import torch
 from tqdm import tqdm
 
 from agents.config import make_run_config
-from agents.evaluate import identifying_sequence, score_sequences
+from agents.evaluate import evaluate_sequence, identifying_sequence
 from agents.figures import plot_actuators, pyplot
 from vecsim.action import ActionLayout
 from vecsim.calibration import calibrate_classifier
@@ -170,16 +170,12 @@ def design(args) -> dict:
                 actions, first, last = optimise(problem, slots, args.iterations, args.lr, generator, bar)
                 padded = torch.zeros(manifest.simulation.max_slots, width, dtype=torch.float64)
                 padded[:slots] = actions
-                scorer.seed(args.seed + 1)  # every candidate meets the same noise
-                ret, details, steps = score_sequences(scorer, padded.numpy()[None], args.eval_envs)
-                best = max(best, float(ret[0]))
+                score = evaluate_sequence(padded, scorer, args.seed + 1)  # every candidate: the same noise
+                best = max(best, score["eval_return"])
                 bar.set_postfix(J=f"{last:.3f}", best_return=f"{best:.3f}")
                 candidates.append(padded)
                 rows.append({"slots": slots, "start": start, "objective_first": first, "objective_last": last,
-                             "eval_return": float(ret[0]), "eval_f1": float(details[0]["f1"]),
-                             "eval_slots": steps / args.eval_envs,
-                             "eval_thruster_on_time_s": float(details[0]["thruster_on_time_s"]),
-                             "eval_wheel_energy_j": float(details[0]["wheel_energy_j"])})  # fmt: skip
+                             **score})  # fmt: skip
     wall = time.perf_counter() - start_time
     pick = max(range(len(rows)), key=lambda k: (rows[k]["eval_return"], -k))  # the first, on a tie
     fresh = DeployerCore(manifest, scenario, args.eval_envs, seed=args.seed + 2)

@@ -43,8 +43,9 @@ def score_sequences(
     core: DeployerCore, sequences: np.ndarray, evals: int, beat: float | None = None
 ) -> tuple[np.ndarray, list[dict], int]:
     """Mean episode return (P,) of sequences (P, S, A) over ``evals`` environments each; per
-    sequence the mean end-of-episode F1, thruster on-time (s at full output) and wheel electrical
-    energy (J) per spacecraft; and the environment steps the episodes took.
+    sequence the standard deviation of the return over its environments (0 for one), the mean
+    end-of-episode F1, thruster on-time (s at full output) and wheel electrical energy (J) per
+    spacecraft; and the environment steps the episodes took.
 
     ``beat``: stop as soon as no sequence can still end above that mean return (a live episode
     earns at most ``best_step_reward`` in each of the 1 to all remaining slots it takes); the
@@ -75,11 +76,12 @@ def score_sequences(
         if beat is not None and ceiling is not None:  # a live episode takes 1 to all the slots left
             more = ceiling * (core.max_slots - slot - 1) if ceiling > 0 else ceiling
             if (per(returns) + per(live) * more <= beat).all():
-                return np.full(n, -np.inf), [dict.fromkeys(("f1", "thruster_on_time_s", "wheel_energy_j"),
-                                                           np.nan)] * n, steps  # fmt: skip
+                keys = ("return_sd", "f1", "thruster_on_time_s", "wheel_energy_j")
+                return np.full(n, -np.inf), [dict.fromkeys(keys, np.nan)] * n, steps
+    spread = returns.reshape(n, evals).std(1, ddof=1) if evals > 1 else np.zeros(n)
     details = [
-        {"f1": a, "thruster_on_time_s": b, "wheel_energy_j": c}
-        for a, b, c in zip(per(f1), per(on_time), per(energy))
+        {"return_sd": d, "f1": a, "thruster_on_time_s": b, "wheel_energy_j": c}
+        for d, a, b, c in zip(spread, per(f1), per(on_time), per(energy))
     ]
     return per(returns), details, steps
 
@@ -124,10 +126,13 @@ def rollout_episodes(batch, low: torch.Tensor, high: torch.Tensor, count: int) -
 def candidate_sequences(actor_net, batch, core: DeployerCore, count: int) -> list[torch.Tensor]:
     """The sequences (max_slots, A) an update offers: first the deterministic one, then the
     rollout's ``count`` best whole episodes (``rollout_episodes``), each continued after its last
-    slot by the deterministic sequence (an evaluation environment may need more slots)."""
+    slot by its own slots again, in turn (an evaluation environment may need more slots; the
+    slots that identified once are the likeliest to identify again, where the deterministic
+    sequence may identify nothing)."""
     mean = policy_actions(actor_net, core)
     episodes = rollout_episodes(batch, core.low.cpu(), core.high.cpu(), count) if count else []
-    return [mean] + [torch.cat([e, mean[len(e) :]]) for e in episodes]
+    cycle = lambda e: e[torch.arange(core.max_slots) % len(e)]  # noqa: E731
+    return [mean] + [cycle(e) for e in episodes]
 
 
 def score_candidates(candidates: list[torch.Tensor], core: DeployerCore, seed: int) -> list[dict]:

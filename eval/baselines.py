@@ -1,11 +1,13 @@
 """Is PPO worth it? Open-loop baselines with the same reward, action space and step budget.
 
-    python -m eval.baselines [--run DIR] [--budget-steps 3200] [--population 16] [--evals 2] [--json]
+    python -m eval.baselines [--run DIR] [--budget-steps 3200] [--population 16] [--evals 2]
+                             [--score-envs 32] [--json]
 
 Every method proposes whole sequences of ``max_slots`` actions (the observation is only the slot
 index, so a policy is a sequence). A sequence is scored by the episode return it earns (paper Eq. 11,
-the scenario's reward and episode rules) averaged over ``--evals`` environments with fresh noise;
-every environment step spent on scoring counts against ``--budget-steps``.
+the scenario's reward and episode rules). The searches score their candidates on ``--evals``
+environments with fresh noise each, and every environment step spent so counts against
+``--budget-steps``; their best, by that score, is their sequence.
 
 * ``random search``: sequences drawn uniformly from the action box; the best is kept;
 * ``cross-entropy``: a diagonal Gaussian over sequences, refitted to the best 20% of each
@@ -17,11 +19,16 @@ every environment step spent on scoring counts against ``--budget-steps``.
   ``--excitation-slots`` slots (default max_slots) within ``--excitation-budget-s`` s of thruster
   on-time (default 20), the multi-step about the pitch axis;
 * ``null``: no actuation;
-* ``PPO run``: the best sequence of a training run (``--run DIR``, its ``best_sequence.json``), scored
-  the same way.
+* ``run DIR``: the best sequence of a training or design run (``--run DIR``, its
+  ``best_sequence.json``; ``--run`` may be given several times, for runs of the same manifest and
+  scenario).
 
-For each: best mean return, its F1 at the end of the episode, thruster on-time (s at full output)
-and wheel electrical energy (J) per spacecraft as simulated, and the environment steps used.
+Every method's sequence is then scored on the same ``--score-envs`` fresh environments (seed + 7,
+re-seeded for each, so that every sequence meets the same noise). For each: the search's own
+score of its best (searches only; the best of many noisy scores, which flatters it), the mean
+return on the scoring environments with its 95% interval (1.96 standard errors), the F1 at the end
+of the episode, the slots the episodes took, thruster on-time (s at full output) and wheel
+electrical energy (J) per spacecraft as simulated, and the environment steps the search used.
 """
 
 from __future__ import annotations
@@ -43,16 +50,14 @@ from vecsim.manifest import ManifestError, load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
 
 
-def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
-    """The table's rows (module docstring); ``ppo_sequence``: a run's best sequence, or None."""
+def run_baselines(args, manifest, scenario, runs: dict | None = None) -> list[dict]:
+    """The table's rows (module docstring); ``runs``: the runs' best sequences by folder name."""
     rng = np.random.default_rng(args.seed)
     probe = DeployerCore(manifest, scenario, 1, seed=args.seed)
     low, high = probe.low.numpy(), probe.high.numpy()
     slots, width = probe.max_slots, low.size
     pop = args.population
     core = DeployerCore(manifest, scenario, pop * args.evals, seed=args.seed)
-    single = DeployerCore(manifest, scenario, args.evals, seed=args.seed + 7)
-    rows = []
     kinds = (("PRBS", "prbs"), ("3-2-1-1", "3211"), ("chirp", "chirp"))
     count, budget = args.excitation_slots or slots, args.excitation_budget_s
     try:  # built first, so that a bad flag is refused before the searches spend their budget
@@ -63,36 +68,32 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
         )
         raise ValueError(message) from None
 
-    def report(method, ret, detail, steps):
-        rows.append({"method": method, "best_return": float(ret), **{k: float(v) for k, v in detail.items()},
-                     "steps_used": int(steps)})  # fmt: skip
-
-    # random search
-    best, used = (-np.inf, None, None), 0
-    while used < args.budget_steps:
+    # the searches: each reports its best sequence and the score it gave itself
+    searched = {}
+    best, used = (-np.inf, None), 0
+    while used < args.budget_steps:  # random search
         cand = rng.uniform(low, high, size=(pop, slots, width))
-        ret, det, steps = score_sequences(core, cand, args.evals)
+        ret, _, steps = score_sequences(core, cand, args.evals)
         used += steps
         k = int(np.argmax(ret))
         if ret[k] > best[0]:
-            best = (ret[k], cand[k], det[k])
-    report("random search", best[0], best[2], used)
+            best = (ret[k], cand[k])
+    searched["random search"] = (*best, used)
 
-    # cross-entropy method
     mean, std = (low + high) / 2 * np.ones((slots, width)), (high - low) / 2 * np.ones((slots, width))
-    best, used = (-np.inf, None, None), 0
+    best, used = (-np.inf, None), 0
     elite = max(2, pop // 5)
-    while used < args.budget_steps:
+    while used < args.budget_steps:  # cross-entropy method
         cand = np.clip(rng.normal(mean, std, size=(pop, slots, width)), low, high)
-        ret, det, steps = score_sequences(core, cand, args.evals)
+        ret, _, steps = score_sequences(core, cand, args.evals)
         used += steps
         order = np.argsort(ret)[::-1][:elite]
         mean, std = cand[order].mean(0), cand[order].std(0) + 1e-3
         if ret[order[0]] > best[0]:
-            best = (ret[order[0]], cand[order[0]], det[order[0]])
-    report("cross-entropy", best[0], best[2], used)
+            best = (ret[order[0]], cand[order[0]])
+    searched["cross-entropy"] = (*best, used)
 
-    # hand-made sequences and the PPO run, scored on their own environments
+    # hand-made sequences, standard excitations and the runs
     fixed = {}
     full = np.zeros((slots, width))
     full[:, probe.layout.thrusters] = 1.0
@@ -104,31 +105,46 @@ def run_baselines(args, manifest, scenario, ppo_sequence=None) -> list[dict]:
         fixed[method] = np.zeros((slots, width))
         fixed[method][: len(sequence)] = sequence.actions
     fixed["null"] = np.zeros((slots, width))
-    if ppo_sequence is not None:
-        seq = ppo_sequence.actions
-        padded = np.zeros((slots, width))
-        padded[: len(seq)] = seq
-        fixed["PPO run"] = padded
-    for method, sequence in fixed.items():
-        single.seed(args.seed + 7)  # every fixed sequence meets the same noise
-        ret, det, steps = score_sequences(single, sequence[None], args.evals)
-        report(method, ret[0], det[0], steps)
+    for name, sequence in (runs or {}).items():
+        fixed[f"run {name}"] = np.zeros((slots, width))
+        fixed[f"run {name}"][: len(sequence)] = sequence.actions
+
+    # every method's sequence on the same fresh scoring environments
+    rows = []
+    scoring = DeployerCore(manifest, scenario, args.score_envs, seed=args.seed + 7)
+    every = {m: (own, seq, used) for m, (own, seq, used) in searched.items()}
+    every.update({m: (None, seq, 0) for m, seq in fixed.items()})
+    for method, (own, sequence, used) in every.items():
+        scoring.seed(args.seed + 7)  # every sequence meets the same noise
+        ret, det, steps = score_sequences(scoring, sequence[None], args.score_envs)
+        detail = det[0]
+        rows.append({
+            "method": method, "search_return": None if own is None else float(own), "return": float(ret[0]),
+            "return_ci95": 1.96 * float(detail["return_sd"]) / np.sqrt(args.score_envs),
+            "f1": float(detail["f1"]), "thruster_on_time_s": float(detail["thruster_on_time_s"]),
+            "wheel_energy_j": float(detail["wheel_energy_j"]), "slots": steps / args.score_envs,
+            "search_steps": int(used),
+        })  # fmt: skip
     return rows
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"{'method':<22} {'best return':>12} {'F1':>6} {'thruster s':>11} {'wheel J':>9} {'steps':>7}")
+    print(f"{'method':<20} {'search':>8} {'return':>16} {'F1':>6} {'slots':>6} {'thruster s':>11} "
+          f"{'wheel J':>8} {'steps':>6}")  # fmt: skip
     for r in rows:
-        print(f"{r['method']:<22} {r['best_return']:>12.3f} {r['f1']:>6.3f} {r['thruster_on_time_s']:>11.1f} "
-              f"{r['wheel_energy_j']:>9.0f} {r['steps_used']:>7}")  # fmt: skip
+        own = "" if r["search_return"] is None else f"{r['search_return']:.3f}"
+        score = f"{r['return']:.3f} +- {r['return_ci95']:.3f}"
+        cost = f"{r['thruster_on_time_s']:>11.1f} {r['wheel_energy_j']:>8.0f}"
+        print(f"{r['method']:<20} {own:>8} {score:>16} {r['f1']:>6.3f} {r['slots']:>6.2f} {cost} ", end="")
+        print(f"{r['search_steps']:>6}")
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.baselines", description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--run", type=input_dir, default=None,
-        help="training output folder whose best sequence is compared (optional); its manifest and "
-        "scenario are the defaults of the two flags below",
+        "--run", type=input_dir, action="append", default=[],
+        help="training or design output folder whose best sequence is compared (optional, may be "
+        "repeated); its manifest and scenario are the defaults of the two flags below",
     )  # fmt: skip
     parser.add_argument("--manifest", default=None, help="manifest (default: the run's, else deployer)")
     parser.add_argument("--scenario", default=None, help="scenario (default: the run's, else speed)")
@@ -140,8 +156,13 @@ def main(argv=None) -> int:
         "--population", type=positive_int, default=16, help="sequences scored together (default 16)"
     )
     parser.add_argument(
-        "--evals", type=positive_int, default=2, help="environments that score each sequence (default 2)"
-    )
+        "--evals", type=positive_int, default=2,
+        help="environments that score each sequence inside a search (default 2)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--score-envs", type=positive_int, default=32,
+        help="fresh environments on which every method's sequence is scored for the table (default 32)",
+    )  # fmt: skip
     parser.add_argument(
         "--excitation-slots", type=positive_int, default=None,
         help="slots of the standard excitations (default: the manifest's max_slots)",
@@ -154,25 +175,25 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     args = parser.parse_args(argv)
     try:
-        sequence = None
-        if args.run is not None:
-            run = load_run(args.run, need=("config.json", "best_sequence.json"))
-            for flag, given, own in (("--manifest", args.manifest, run.manifest.source),
-                                     ("--scenario", args.scenario, run.scenario.source)):  # fmt: skip
-                loaded = (
-                    None
-                    if given is None
-                    else (load_manifest if flag == "--manifest" else load_scenario)(given)
-                )
-                if loaded is not None and Path(loaded.source).resolve() != Path(own).resolve():
-                    raise RunError(f"{flag} {given}: the run {args.run} was trained with {own}")
-            manifest, scenario, sequence = run.manifest, run.scenario, run.sequence
-        else:
-            manifest, scenario = (
-                load_manifest(args.manifest or "deployer"),
-                load_scenario(args.scenario or "speed"),
-            )
-        rows = run_baselines(args, manifest, scenario, sequence)
+        manifest = None if args.manifest is None else load_manifest(args.manifest)
+        scenario = None if args.scenario is None else load_scenario(args.scenario)
+        sequences = {}
+        for folder in args.run:  # each run must share the flags' (or else the first run's) files
+            run = load_run(folder, need=("config.json", "best_sequence.json"))
+            for flag, given, wanted, own in (
+                ("--manifest", args.manifest, manifest, run.manifest),
+                ("--scenario", args.scenario, scenario, run.scenario),
+            ):
+                if wanted is None or Path(wanted.source).resolve() == Path(own.source).resolve():
+                    continue
+                if given is not None:
+                    raise RunError(f"{flag} {given}: the run {folder} was trained with {own.source}")
+                raise RunError(f"the runs {args.run[0]} and {folder} differ in {flag[2:]}: "
+                               f"{wanted.source} and {own.source}")  # fmt: skip
+            manifest, scenario = manifest or run.manifest, scenario or run.scenario
+            sequences[str(folder)] = run.sequence
+        manifest, scenario = manifest or load_manifest("deployer"), scenario or load_scenario("speed")
+        rows = run_baselines(args, manifest, scenario, sequences)
     except (RunError, ManifestError, ScenarioError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -129,10 +129,9 @@ def produce(workdir: Path) -> dict:
     _run(robustness, ["--run", str(run), "--multipliers", "1,3", "--seeds", "1"])
     with open(run / "robustness.csv", newline="") as handle:
         result["robustness"] = list(csv.DictReader(handle))
-    result["baselines"] = json.loads(
-        _run(baselines, ["--run", str(run), "--budget-steps", "12", "--population", "3", "--evals", "1",
-                         "--json"])
-    )  # fmt: skip
+    printed = _run(baselines, ["--run", str(run), "--budget-steps", "12", "--population", "3", "--evals", "1",
+                               "--score-envs", "2", "--json"])  # fmt: skip
+    result["baselines"] = json.loads(printed.replace(str(run), "run"))  # the row's name holds the folder
 
     result["gym_deployer_speed"] = _gym_rollout("deployer", "speed", 6, seed=3)
     result["batched_deployer6_fuel"] = _batched_rollout("deployer6", 3, seed=1)

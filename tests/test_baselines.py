@@ -1,14 +1,37 @@
 """The baselines run on a small budget and give the documented table columns."""
 
 import json
+import shutil
 
 from eval.baselines import main
 
-COLUMNS = ["method", "best_return", "f1", "thruster_on_time_s", "wheel_energy_j", "steps_used"]
+COLUMNS = [
+    "method",
+    "search_return",
+    "return",
+    "return_ci95",
+    "f1",
+    "thruster_on_time_s",
+    "wheel_energy_j",
+    "slots",
+    "search_steps",
+]
 
 
 def test_baselines_small_budget(run_dir, capsys):
-    args = ["--run", str(run_dir), "--budget-steps", "8", "--population", "2", "--evals", "1", "--json"]
+    args = [
+        "--run",
+        str(run_dir),
+        "--budget-steps",
+        "8",
+        "--population",
+        "2",
+        "--evals",
+        "1",
+        "--score-envs",
+        "3",
+        "--json",
+    ]
     assert main(args) == 0
     rows = json.loads(capsys.readouterr().out)
     methods = [r["method"] for r in rows]
@@ -21,22 +44,36 @@ def test_baselines_small_budget(run_dir, capsys):
         "3-2-1-1",
         "chirp",
         "null",
-        "PPO run",
+        f"run {run_dir}",
     ]
     for row in rows:
         assert list(row) == COLUMNS
-        assert 0.0 <= row["f1"] <= 1.0 and row["steps_used"] >= 1
+        assert 0.0 <= row["f1"] <= 1.0 and 1.0 <= row["slots"] <= 10.0 and row["return_ci95"] >= 0.0
+    for row in rows[:2]:  # the searches spend their budget and report their own best score
+        assert row["search_steps"] >= 8 and row["search_return"] is not None
+    for row in rows[2:]:
+        assert row["search_steps"] == 0 and row["search_return"] is None
     null = rows[methods.index("null")]
     assert null["thruster_on_time_s"] == 0.0 and null["wheel_energy_j"] == 0.0
-    assert rows[0]["steps_used"] >= 8  # the searches spend their budget
+    assert null["slots"] == 10.0  # no actuation identifies nothing: every episode takes every slot
     for method in ("PRBS", "3-2-1-1"):  # the default budget of 20 s, times each thruster's output error
         assert 0.0 < rows[methods.index(method)]["thruster_on_time_s"] <= 20.0 * 1.1
     assert rows[methods.index("chirp")]["thruster_on_time_s"] == 0.0
     # the four-slot thruster sequence of the fixture fires thrusters, at most 4 slots x 5 s
-    assert 0.0 < rows[methods.index("PPO run")]["thruster_on_time_s"] <= 20.0
+    assert 0.0 < rows[-1]["thruster_on_time_s"] <= 20.0
 
 
 def test_bad_excitation_flags_are_refused_before_the_searches(run_dir, capsys):
     args = ["--run", str(run_dir), "--budget-steps", "100000", "--excitation-slots", "11"]
     assert main(args) == 2  # at once: the searches' budget is not spent first
     assert "--excitation-slots must be in 1..10" in capsys.readouterr().err
+
+
+def test_runs_of_another_scenario_are_refused_by_name(run_dir, tmp_path, capsys):
+    other = tmp_path / "fuel-run"
+    shutil.copytree(run_dir, other, ignore=shutil.ignore_patterns("fuel-run"))
+    config = json.loads((other / "config.json").read_text())
+    config["scenario"] = "fuel"
+    (other / "config.json").write_text(json.dumps(config))
+    assert main(["--run", str(run_dir), "--run", str(other)]) == 2
+    assert f"the runs {run_dir} and {other} differ in scenario" in capsys.readouterr().err

@@ -208,11 +208,10 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
     candidates = candidate_sequences(policy_net(actor), batch, core, 2)
     mean = policy_actions(policy_net(actor), core)
     assert len(candidates) == 3 and torch.equal(candidates[0], mean)
-    for got, episode in zip(candidates[1:], chosen):
+    for got, episode in zip(candidates[1:], chosen):  # each episode, then its slots again in turn
         assert got.shape == mean.shape
-        assert torch.equal(got[: len(episode)], episode) and torch.equal(
-            got[len(episode) :], mean[len(episode) :]
-        )
+        for slot in range(core.max_slots):
+            assert torch.equal(got[slot], episode[slot % len(episode)])
     assert len(candidate_sequences(policy_net(actor), batch, core, 0)) == 1
 
 

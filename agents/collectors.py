@@ -1,8 +1,11 @@
-"""TorchRL's collector over the batched environments: in this process, or in worker processes.
+"""TorchRL's collector over the batched environments: in this process, in worker processes, or
+in workers on other hosts.
 
 ``--num-collectors N > 1`` splits the environments over N worker processes (TorchRL's
 multi-process ``Collector``, synchronous, rollouts concatenated along the environment axis), each
 with ``--threads`` torch threads. Worker k holds environments k E / N to (k + 1) E / N - 1.
+``--collector-backend distributed`` splits them the same way over N workers of TorchRL's
+``DistributedCollector``, on this host or others (``agents.distributed``).
 
 Episodes carry over from one rollout to the next (``reset_at_each_iter=False``, as
 Stable-Baselines3's do), so a checkpoint between rollouts must hold the running episodes: every
@@ -18,6 +21,8 @@ Seeding: environment e draws from streams seeded from (seed, e), wherever it run
 its torch stream from (seed, its first environment). The numbers of ``--num-collectors 1`` and N
 differ, as the actions of N workers come from N streams. The mirror holds a worker's CPU torch
 stream: with ``--device cuda`` and workers, a resumed run's actions come from fresh GPU streams.
+A checkpoint without running episodes (the distributed backend's) resumes with new episodes, from
+streams seeded with ``fresh_seed``.
 """
 
 from __future__ import annotations
@@ -29,16 +34,23 @@ from torchrl.collectors import Collector
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from agents.config import RunConfig
+from agents.distributed import Distributed, make_distributed_collector
 from vecsim.env import DeployerEnv
+from vecsim.manifest import Manifest, load_manifest
+from vecsim.scenario import Scenario, load_scenario
 
 
 class WorkerEnv(DeployerEnv):
     """A collector worker's environments (module docstring). ``mirror``: shared-memory tensors
-    shaped as ``core.snapshot()`` plus ``torch_rng``, overwritten after every step and reset;
-    ``resume``: such tensors to carry on from; ``torch_seed``: this worker's torch stream when
-    not resuming."""
+    shaped as ``core.snapshot()`` plus ``torch_rng``, overwritten after every step and reset (None:
+    a worker on another host, not mirrored); ``resume``: such tensors to carry on from;
+    ``torch_seed``: this worker's torch stream when not resuming; ``threads``: torch threads to
+    set in this process (None: the collector sets them)."""
 
-    def __init__(self, *args, mirror: dict, torch_seed: int, resume: dict | None = None, **kwargs):
+    def __init__(self, *args, mirror: dict | None, torch_seed: int, resume: dict | None = None,
+                 threads: int | None = None, **kwargs):  # fmt: skip
+        if threads is not None:
+            torch.set_num_threads(threads)
         super().__init__(*args, **kwargs)
         self.mirror, self._torch_rng = mirror, None
         if resume is None:
@@ -61,6 +73,8 @@ class WorkerEnv(DeployerEnv):
         return out
 
     def _write_mirror(self) -> None:
+        if self.mirror is None:
+            return
         for name, value in self.core.snapshot().items():
             self.mirror[name].copy_(value)
         self.mirror["torch_rng"].copy_(torch.get_rng_state())
@@ -71,13 +85,16 @@ class InFlight:
     ``read()`` gives ``{"episodes": snapshot of all E environments, "worker_torch_rng": one torch
     state per worker ([] in this process)}``."""
 
-    def __init__(self, env: DeployerEnv, mirrors: list[dict] | None = None):
-        self.env, self.mirrors = env, mirrors
+    def __init__(self, env: DeployerEnv, mirrors: list[dict] | None = None, held: bool = True):
+        self.env, self.mirrors, self.held = env, mirrors, held
 
     @staticmethod
     def check(in_flight, env: DeployerEnv, config: RunConfig) -> None:
         """ValueError, naming the entry, unless ``in_flight`` is what ``read`` returns for
-        ``config``'s environments and collectors (``env``: this process's environments)."""
+        ``config``'s environments and collectors (``env``: this process's environments), or None
+        (no running episodes were held)."""
+        if in_flight is None:
+            return
         if not isinstance(in_flight, dict) or not {"episodes", "worker_torch_rng"} <= in_flight.keys():
             raise ValueError("no episodes and worker streams")
         layout, episodes = env.core.snapshot(), in_flight["episodes"]
@@ -100,7 +117,9 @@ class InFlight:
         ):  # fmt: skip
             raise ValueError(f"worker_torch_rng holds {workers!r:.60}, expected {wanted} torch states")
 
-    def read(self) -> dict:
+    def read(self) -> dict | None:
+        if not self.held:  # the workers on other hosts hold them
+            return None
         if self.mirrors is None:
             return {
                 "episodes": {k: v.clone() for k, v in self.env.core.snapshot().items()},
@@ -113,20 +132,33 @@ class InFlight:
         }
 
 
+def fresh_seed(seed: int, update: int) -> int:
+    """The seed of the environments' streams when a run starts (``update`` 0: ``seed`` itself)
+    or resumes after ``update`` updates without its running episodes: new streams, not those of
+    the run's start again."""
+    return seed if update == 0 else seed + 1_000_003 * update
+
+
 def make_collector(
-    config: RunConfig, env: DeployerEnv, actor, total_frames: int, resume: dict | None = None
-) -> tuple[Collector, InFlight]:
+    config: RunConfig, env: DeployerEnv, actor, total_frames: int, resume: dict | None = None,
+    update: int = 0, distributed: Distributed | None = None,
+) -> tuple[Collector, InFlight]:  # fmt: skip
     """TorchRL's collector of ``total_frames`` frames in rollouts of ``config.frames_per_update``:
     in this process over ``env`` for one collector, else synchronous worker processes, each over
     its share of the environments (module docstring), counting their steps into
-    ``env.step_counter``; and what reads its running episodes. ``resume``: what ``InFlight.read``
-    returned, to carry on from."""
+    ``env.step_counter``, or with ``distributed`` workers of TorchRL's distributed collector
+    (``agents.distributed``); and what reads its running episodes. ``resume``: what
+    ``InFlight.read`` returned, to carry on from; ``update``: the updates done, which seed new
+    episodes when ``resume`` is None after some."""
     n = config.num_collectors
+    seed = config.seed if resume is not None else fresh_seed(config.seed, update)
     common = dict(frames_per_batch=config.frames_per_update, total_frames=total_frames,
                   reset_at_each_iter=False, device=config.device)  # fmt: skip
-    if n == 1:
+    if n == 1 and distributed is None:
         if resume is not None:
             env.restore(resume["episodes"])
+        elif seed != config.seed:
+            env.core.seed(seed)
         return Collector(env, actor, auto_register_policy_transforms=False, **common), InFlight(env)
     per = config.num_envs // n
     layout = env.core.snapshot()  # the shapes of one environment's entries
@@ -136,20 +168,34 @@ def make_collector(
         tensors["torch_rng"] = torch.zeros_like(torch.get_rng_state())
         return {k: v.share_memory_() for k, v in tensors.items()}
 
-    mirrors = [mirror() for _ in range(n)]
-    makers = [
-        functools.partial(
-            worker_envs, config.manifest, config.scenario, per, k * per, config.device, config.seed
-        )
-        for k in range(n)
-    ]
-    kwargs = []
-    for k, shared in enumerate(mirrors):
+    parts = []
+    for k in range(n):
         part = None
         if resume is not None:
             part = {name: v[k * per : (k + 1) * per].clone() for name, v in resume["episodes"].items()}
             part["torch_rng"] = resume["worker_torch_rng"][k]
-        kwargs.append({"step_counter": env.step_counter, "mirror": shared, "resume": part})
+        parts.append(part)
+    if distributed is not None:  # no shared memory across hosts: the maker carries what it needs,
+        # the manifest and scenario as loaded here included (a remote host need not hold the files)
+        manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
+        makers = [
+            functools.partial(
+                worker_envs, manifest, scenario, per, k * per, config.device, seed,
+                step_counter=None, mirror=None, resume=parts[k], threads=config.threads,
+            )
+            for k in range(n)
+        ]  # fmt: skip
+        collector = make_distributed_collector(
+            makers, actor, config.frames_per_update, total_frames, config.device, distributed
+        )
+        return collector, InFlight(env, held=False)
+    mirrors = [mirror() for _ in range(n)]
+    makers = [
+        functools.partial(worker_envs, config.manifest, config.scenario, per, k * per, config.device, seed)
+        for k in range(n)
+    ]
+    kwargs = [{"step_counter": env.step_counter, "mirror": shared, "resume": part}
+              for shared, part in zip(mirrors, parts)]  # fmt: skip
     # atomic: workers copy the weights when told (after each update), never a half-updated network
     sync = {"policy": SharedMemWeightSyncScheme(atomic=True)}
     collector = Collector(
@@ -160,20 +206,23 @@ def make_collector(
 
 
 def worker_envs(
-    manifest: str,
-    scenario: str,
+    manifest: str | Manifest,
+    scenario: str | Scenario,
     num_envs: int,
     first_env: int,
     device: str,
     seed: int,
-    step_counter: torch.Tensor,
-    mirror: dict,
+    step_counter: torch.Tensor | None,
+    mirror: dict | None,
     resume: dict | None,
+    threads: int | None = None,
 ) -> WorkerEnv:
     """One collector worker's environments; each step adds to ``step_counter``, shared with the
     trainer, and overwrites ``mirror`` (they travel as keyword arguments of the worker process,
-    which keeps their shared memory; TorchRL pickles the maker itself by value)."""
+    which keeps their shared memory; TorchRL pickles the maker itself by value). A worker of the
+    distributed backend has neither, and sets its own ``threads``."""
     return WorkerEnv(
         num_envs, manifest, scenario, seed=seed, device=device, first_env=first_env,
         step_counter=step_counter, mirror=mirror, torch_seed=seed * 1009 + first_env, resume=resume,
+        threads=threads,
     )  # fmt: skip

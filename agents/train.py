@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import logging
+import os
 import shutil
 import sys
 import time
@@ -17,9 +18,10 @@ from pathlib import Path
 
 from agents.checkpoint import CheckpointError
 from agents.config import FLAGS, RunConfig, flag_type, make_run_config
+from agents.distributed import Distributed, WorkerLost, tcp_port
 from agents.evaluate import candidate_name
 from agents.trainer import RUN_FILES, TrainingInterrupted, train
-from vecsim.cli import UsageError, device, output_dir, seed_int, writable_dir
+from vecsim.cli import UsageError, device, output_dir, positive_float, seed_int, writable_dir
 from vecsim.manifest import ManifestError
 from vecsim.scenario import ScenarioError
 
@@ -81,9 +83,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--num-collectors", type=int, default=default["num_collectors"],
-        help="collector processes (TorchRL's multi-process Collector, synchronous); 1 collects in "
-        "this process, N splits --num-envs over N workers. Beyond one machine, TorchRL's distributed "
-        "collectors are the path (docs/TRAINING.md)",
+        help="collector workers: N splits --num-envs over N workers (local backend: 1 collects in this "
+        "process)",
+    )  # fmt: skip
+    hosts = parser.add_argument_group("collector workers on several hosts (docs/TRAINING.md)")
+    hosts.add_argument(
+        "--collector-backend", choices=("local", "distributed"), default="local",
+        help="local: this host's processes (TorchRL's multi-process Collector); distributed: TorchRL's "
+        "DistributedCollector over torch.distributed (gloo), the workers on this host or others, the "
+        "same numbers as local with the same seed and split (default %(default)s)",
+    )  # fmt: skip
+    hosts.add_argument(
+        "--launcher", choices=("mp", "remote"), default=None,
+        help="distributed only: mp starts the workers as processes on this host; remote waits for "
+        "--num-collectors workers started with python -m agents.worker on any host (default mp)",
+    )  # fmt: skip
+    hosts.add_argument(
+        "--master-port", type=tcp_port, default=None,
+        help="distributed only: the TCP port this trainer listens on; TorchRL also uses the two above "
+        "it (default: $TCP_PORT, else 10003)",
+    )  # fmt: skip
+    hosts.add_argument(
+        "--connect-timeout", type=positive_float, default=None,
+        help="distributed only: seconds to wait for every worker to join (default 120)",
     )  # fmt: skip
     parser.add_argument(
         "--threads", type=int, default=default["threads"],
@@ -125,6 +147,29 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs,
         eval_candidates=args.eval_candidates, threads=args.threads,
         **{f.name: getattr(args, f.name) for f in FLAGS},
+    )  # fmt: skip
+
+
+def distributed_settings(args: argparse.Namespace) -> Distributed | None:
+    """The distributed backend's settings from parsed flags, or None for the local backend, which
+    refuses (UsageError) the flags that only the distributed one reads."""
+    given = {"--launcher": args.launcher, "--master-port": args.master_port,
+             "--connect-timeout": args.connect_timeout}  # fmt: skip
+    if args.collector_backend == "local":
+        named = [flag for flag, value in given.items() if value is not None]
+        if named:
+            raise UsageError(f"{', '.join(named)}: only with --collector-backend distributed")
+        return None
+    default = Distributed()
+    port = args.master_port
+    if port is None:
+        try:
+            port = tcp_port(os.environ.get("TCP_PORT", str(default.port)))
+        except argparse.ArgumentTypeError as err:
+            raise UsageError(f"$TCP_PORT {err}") from None
+    return Distributed(
+        launcher=args.launcher or default.launcher, port=port,
+        connect_timeout_s=args.connect_timeout or default.connect_timeout_s,
     )  # fmt: skip
 
 
@@ -175,11 +220,17 @@ def main(argv=None) -> int:
         )
         if note:
             print(note, file=sys.stderr)
+        distributed = distributed_settings(args)
         start = time.perf_counter()
-        summary = train(config, args.out, resume=args.resume, progress=not args.no_progress)
+        summary = train(
+            config, args.out, resume=args.resume, progress=not args.no_progress, distributed=distributed
+        )
     except TrainingInterrupted as stop:
         print(f"interrupted at update {stop.update}; {stop.advice}", file=sys.stderr)
         return 130
+    except WorkerLost as lost:
+        print(f"error: {lost}", file=sys.stderr)
+        return 1
     except (ManifestError, ScenarioError, CheckpointError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -49,6 +49,7 @@ from tqdm import tqdm
 from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
 from agents.collectors import InFlight, make_collector
 from agents.config import RunConfig
+from agents.distributed import Distributed, broken_connection, close_collector, lost_worker
 from agents.evaluate import candidate_sequences, identifying_sequence, policy_net, score_candidates
 from agents.figures import plot_actuators, plot_reward
 from agents.interrupt import reliable_interrupt
@@ -150,21 +151,26 @@ def train(
     progress: bool = True,
     stop_after: int | None = None,
     on_update=None,
+    distributed: Distributed | None = None,
 ) -> dict:
     """Run (or resume) the training described by ``config`` on ``config.threads`` torch threads;
     ``stop_after`` ends the run after that many updates in all (to test resuming);
     ``on_update(update, frames, actor_net)`` is called after every update and ends training when
-    it returns True (benchmarks). Returns the summary."""
+    it returns True (benchmarks); ``distributed``: the collector workers are TorchRL's distributed
+    collector's (``agents.distributed``), which raises ``WorkerLost`` when one is lost. Returns
+    the summary."""
     with torch_threads(config.threads):
-        return _train(config, out, resume, progress, stop_after, on_update)
+        return _train(config, out, resume, progress, stop_after, on_update, distributed)
 
 
-def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_after, on_update) -> dict:
+def _train(
+    config: RunConfig, out: Path, resume: bool, progress: bool, stop_after, on_update, distributed
+) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     ppo = config.ppo
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
     torch.manual_seed(config.seed)
-    local = config.num_collectors == 1  # else the environments live in collector workers
+    local = config.num_collectors == 1 and distributed is None  # else they live in collector workers
     counter = torch.zeros(1, dtype=torch.int64).share_memory_()  # frames stepped, for the progress bar
     env = DeployerEnv(  # with collector workers, only its specs and counter are used here
         config.num_envs if local else 1, manifest, scenario, seed=config.seed, device=config.device,
@@ -210,7 +216,9 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
         remaining = min(remaining, stop_after - update)
     if remaining > 0:
         resumed = state["in_flight"] if state is not None else None
-        collector, in_flight = make_collector(config, env, actor, remaining * frames_per_batch, resumed)
+        collector, in_flight = make_collector(
+            config, env, actor, remaining * frames_per_batch, resumed, update, distributed
+        )
         # torch's stream after the collector's own first reset
         if state is not None:
             try:
@@ -223,6 +231,7 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
         writer = tensorboard_writer(out)
         bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
         follower = RolloutProgress(bar, counter, frames, follow=progress)
+        lost = None  # the WorkerLost of a distributed worker that failed
         with reliable_interrupt() as interrupt:  # Ctrl-C is not lost inside torch.compile
             try:
                 for batch in collector:
@@ -269,18 +278,25 @@ def _train(config: RunConfig, out: Path, resume: bool, progress: bool, stop_afte
                         break
             except KeyboardInterrupt:
                 pass  # Ctrl-C: reported below, once everything is closed
-            except Exception:
-                if not interrupt.pressed:  # else a collector worker that the same Ctrl-C stopped
+            except Exception as err:
+                if distributed is not None and not interrupt.pressed and broken_connection(err):
+                    lost = lost_worker(collector, err, update, checkpointed)
+                elif not interrupt.pressed:  # else a collector worker that the same Ctrl-C stopped
                     raise
             finally:
                 pressed = interrupt.caught()  # first: no retry may cut the cleanup short
                 follower.close()
                 bar.close()
-                collector.shutdown()
+                if distributed is not None:
+                    close_collector(collector, failed=lost is not None or pressed)
+                else:
+                    collector.shutdown()
                 if writer is not None:
                     writer.close()
             if pressed:  # also when a swallowed Ctrl-C let the loop end by itself
                 raise TrainingInterrupted(update, checkpointed)
+            if lost is not None:
+                raise lost
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
     return finish(config, out, rows, best)

@@ -51,6 +51,7 @@ import time
 import numpy as np
 import torch
 
+from agents.distributed import tcp_port
 from eval.bench.numpy_sim import NumpySpacecraft
 from eval.bench.reference_env import ReferenceDeployerEnv
 from vecsim.action import ActionLayout, thruster_about
@@ -428,37 +429,67 @@ def print_train(result: dict) -> None:
 
 def bench_update(args) -> dict:
     """Wall time of Table 1 updates (n_steps 2048 per environment, 16 environments: 32,768 frames
-    each) of our trainer on each manifest and number of collector processes."""
+    each) of our trainer on each manifest, collector backend and number of collector workers, and
+    what the distributed backend sends per update (``transfer_bytes``)."""
     import tempfile
     from pathlib import Path
 
     from agents.config import make_run_config
+    from agents.distributed import Distributed
     from agents.trainer import train
 
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # importing torchrl's parts resets it
     rows = []
     for manifest in args.manifests:
-        for collectors in args.collectors:
-            config = make_run_config(
-                scenario=args.scenario, manifest=manifest, num_envs=16, seed=args.seed,
-                n_steps=args.n_steps, total_frames=16 * args.n_steps * args.updates,
-                num_collectors=collectors, threads=args.threads,
-            )  # fmt: skip
-            marks = [time.perf_counter()]
+        for backend in args.backends:
+            for collectors in args.collectors:
+                config = make_run_config(
+                    scenario=args.scenario, manifest=manifest, num_envs=16, seed=args.seed,
+                    n_steps=args.n_steps, total_frames=16 * args.n_steps * args.updates,
+                    num_collectors=collectors, threads=args.threads,
+                )  # fmt: skip
+                marks = [time.perf_counter()]
 
-            def on_update(update, frames, net, marks=marks):
-                marks.append(time.perf_counter())
-                return False
+                def on_update(update, frames, net, marks=marks):
+                    marks.append(time.perf_counter())
+                    return False
 
-            with tempfile.TemporaryDirectory() as out:
-                summary = train(config, Path(out), progress=False, on_update=on_update)
-            walls = [b - a for a, b in zip(marks, marks[1:])]
-            rows.append({"manifest": load_manifest(manifest).name, "collectors": collectors,
-                         "frames_per_update": config.frames_per_update, "update_s": walls,
-                         "mean_update_s": sum(walls) / len(walls),
-                         "frames_per_s": config.frames_per_update * len(walls) / sum(walls),
-                         "final_f1": summary["f1"], "slots": summary["slots"]})  # fmt: skip
+                how = Distributed(port=args.port) if backend == "distributed" else None
+                with tempfile.TemporaryDirectory() as out:
+                    summary = train(config, Path(out), progress=False, on_update=on_update, distributed=how)
+                walls = [b - a for a, b in zip(marks, marks[1:])]
+                rows.append({"manifest": load_manifest(manifest).name, "backend": backend,
+                             "collectors": collectors, "frames_per_update": config.frames_per_update,
+                             "update_s": walls, "mean_update_s": sum(walls) / len(walls),
+                             "frames_per_s": config.frames_per_update * len(walls) / sum(walls),
+                             "final_f1": summary["f1"], "slots": summary["slots"],
+                             **transfer_bytes(config)})  # fmt: skip
     return {"benchmark": "update", "scenario": args.scenario, "torch_threads": args.threads, "rows": rows}
+
+
+def transfer_bytes(config) -> dict:
+    """What the distributed backend sends per update for ``config``: every worker's rollout (the
+    tensors of its TensorDict, E / N environments x n_steps) to the trainer, and the policy's
+    weights to every worker, in bytes, summed over the workers; measured on a one-step rollout of
+    one worker's environments."""
+    from tensordict import TensorDict
+    from torchrl.collectors import Collector
+
+    from agents.ppo import make_actor
+    from vecsim.env import DeployerEnv
+
+    per = config.num_envs // config.num_collectors
+    env = DeployerEnv(per, config.manifest, config.scenario, seed=config.seed)
+    actor = make_actor(1, env.action_spec.shape[-1], config.ppo)
+    collector = Collector(
+        env, actor, frames_per_batch=per, total_frames=per, auto_register_policy_transforms=False
+    )
+    step = next(iter(collector)).exclude("collector")
+    collector.shutdown()
+    size = lambda td: sum(v.numel() * v.element_size() for v in td.values(True, True))  # noqa: E731
+    workers = config.num_collectors
+    return {"rollout_bytes": size(step) * config.ppo.n_steps * workers,
+            "weights_bytes": size(TensorDict.from_module(actor)) * workers}  # fmt: skip
 
 
 def print_update(result: dict) -> None:
@@ -467,12 +498,14 @@ def print_update(result: dict) -> None:
         f"(16 environments), scenario {result['scenario']}, torch threads {result['torch_threads']} "
         "per process; the first update counts from the start of the run"
     )
-    heads = f"{'collectors':>10} {'updates':>8} {'first s':>8} {'s per update':>13} {'frames/s':>9}"
-    print(f"{'manifest':<12} {heads}")
+    heads = f"{'workers':>7} {'updates':>8} {'first s':>8} {'s per update':>13} {'frames/s':>9}"
+    print(f"{'manifest':<12} {'backend':<12} {heads} {'sent MB/update':>15}")
     for row in result["rows"]:
+        sent = (row["rollout_bytes"] + row["weights_bytes"]) / 1e6 if row["backend"] == "distributed" else 0.0
         print(
-            f"{row['manifest']:<12} {row['collectors']:>10} {len(row['update_s']):>8} "
-            f"{row['update_s'][0]:>8.0f} {row['mean_update_s']:>13.0f} {row['frames_per_s']:>9.1f}"
+            f"{row['manifest']:<12} {row['backend']:<12} {row['collectors']:>7} {len(row['update_s']):>8} "
+            f"{row['update_s'][0]:>8.0f} {row['mean_update_s']:>13.0f} {row['frames_per_s']:>9.1f} "
+            f"{sent:>15.2f}"
         )
 
 
@@ -481,6 +514,13 @@ def _names(text: str) -> list[str]:
     if not names:
         raise argparse.ArgumentTypeError(f"must name at least one manifest, got {text!r}")
     return names
+
+
+def _backends(text: str) -> list[str]:
+    backends = [b for b in text.split(",") if b]
+    if not backends or set(backends) - {"local", "distributed"}:
+        raise argparse.ArgumentTypeError(f"must be among local,distributed, got {text!r}")
+    return backends
 
 
 def _modes(text: str) -> list[str]:
@@ -513,8 +553,16 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument(
         "--collectors", type=number_list(int), default=[1, 2],
-        help="numbers of collector processes, comma-separated (agents.train --num-collectors; default 1,2)",
+        help="numbers of collector workers, comma-separated (agents.train --num-collectors; default 1,2)",
     )  # fmt: skip
+    p.add_argument(
+        "--backends", type=_backends, default=["local"],
+        help="collector backends, comma-separated: local, distributed (agents.train --collector-backend; "
+        "default local)",
+    )  # fmt: skip
+    p.add_argument(
+        "--port", type=tcp_port, default=10003, help="the distributed backend's --master-port (default 10003)"
+    )
     p.add_argument("--updates", type=bounded_int(100), default=1, help="updates per row (default 1)")
     p.add_argument(
         "--n-steps",

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import re
 import socket
 import sys
@@ -71,6 +72,18 @@ def check_port(port: int, flag: str) -> None:
         raise ValueError(
             f"{flag} must be in 1..65533 (TorchRL also uses the two ports above it), got {port!r}"
         )
+
+
+def default_port() -> int:
+    """The port of a run that names none: ``$TCP_PORT`` (TorchRL's variable), else 10003;
+    ValueError naming a bad ``$TCP_PORT``."""
+    text = os.environ.get("TCP_PORT", str(Distributed.port))
+    try:
+        port = int(text)
+        check_port(port, "$TCP_PORT")
+    except ValueError:
+        raise ValueError(f"$TCP_PORT must be an integer in 1..65533, got {text!r}") from None
+    return port
 
 
 def tcp_port(text: str) -> int:

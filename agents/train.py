@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import inspect
 import logging
-import os
 import shutil
 import sys
 import time
@@ -18,7 +17,7 @@ from pathlib import Path
 
 from agents.checkpoint import CheckpointError
 from agents.config import FLAGS, RunConfig, flag_type, make_run_config
-from agents.distributed import Distributed, WorkerLost, tcp_port
+from agents.distributed import Distributed, WorkerLost, default_port, tcp_port
 from agents.evaluate import candidate_name
 from agents.trainer import RUN_FILES, TrainingInterrupted, train
 from vecsim.cli import UsageError, device, output_dir, positive_float, seed_int, writable_dir
@@ -161,12 +160,7 @@ def distributed_settings(args: argparse.Namespace) -> Distributed | None:
             raise UsageError(f"{', '.join(named)}: only with --collector-backend distributed")
         return None
     default = Distributed()
-    port = args.master_port
-    if port is None:
-        try:
-            port = tcp_port(os.environ.get("TCP_PORT", str(default.port)))
-        except argparse.ArgumentTypeError as err:
-            raise UsageError(f"$TCP_PORT {err}") from None
+    port = args.master_port if args.master_port is not None else default_port()
     return Distributed(
         launcher=args.launcher or default.launcher, port=port,
         connect_timeout_s=args.connect_timeout or default.connect_timeout_s,

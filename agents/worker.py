@@ -1,4 +1,4 @@
-"""A collector worker of ``--collector-backend distributed --launcher remote``, on any host.
+"""A collector worker of agents.train --collector-backend distributed --launcher remote, on any host.
 
     python -m agents.worker --rank K --num-collectors N --master-addr ADDR [--master-port P]
                             [--connect-timeout S]
@@ -19,7 +19,7 @@ import socket
 import sys
 import time
 
-from agents.distributed import Distributed, close_group, tcp_port
+from agents.distributed import Distributed, close_group, default_port, tcp_port
 from vecsim.cli import positive_float, positive_int
 
 
@@ -58,14 +58,19 @@ def main(argv=None) -> int:
         help="the trainer's host: the address its 'waiting for workers' line prints",
     )  # fmt: skip
     parser.add_argument(
-        "--master-port", type=tcp_port, default=Distributed().port,
-        help="the trainer's --master-port (default %(default)s)",
+        "--master-port", type=tcp_port, default=None,
+        help="the trainer's --master-port (default: $TCP_PORT, else 10003)",
     )  # fmt: skip
     parser.add_argument(
         "--connect-timeout", type=positive_float, default=Distributed().connect_timeout_s,
         help="seconds to wait for the trainer to listen (default %(default)s)",
     )  # fmt: skip
     args = parser.parse_args(argv)
+    try:
+        args.master_port = default_port() if args.master_port is None else args.master_port
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     if args.rank > args.num_collectors:
         print(
             f"error: --rank {args.rank} must be in 1..{args.num_collectors} (--num-collectors)",

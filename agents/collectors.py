@@ -136,7 +136,7 @@ def fresh_seed(seed: int, update: int) -> int:
     """The seed of the environments' streams when a run starts (``update`` 0: ``seed`` itself)
     or resumes after ``update`` updates without its running episodes: new streams, not those of
     the run's start again."""
-    return seed if update == 0 else seed + 1_000_003 * update
+    return seed if update == 0 else (seed + 1_000_003 * update) % 2**31  # within the seeds' range
 
 
 def make_collector(

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import multiprocessing
 import os
 import re
 import socket
@@ -41,7 +42,6 @@ import torchrl.collectors.distributed.generic as torchrl_generic
 from torchrl.collectors.distributed import DistributedCollector
 
 LAUNCHERS = {"mp": "mp", "remote": "submitit_delayed"}  # ours -> TorchRL's
-ROLLOUT_TIMEOUT = timedelta(days=1000)  # TorchRL's own: a rollout may take as long as it takes
 
 
 class WorkerLost(RuntimeError):
@@ -51,19 +51,25 @@ class WorkerLost(RuntimeError):
 @dataclass(frozen=True)
 class Distributed:
     """How the workers of ``--collector-backend distributed`` are reached (module docstring):
-    ``launcher`` mp or remote, the trainer's ``port``, and ``connect_timeout_s``, how long the
-    trainer waits for all workers to join."""
+    ``launcher`` mp or remote, the trainer's ``port``, ``connect_timeout_s``, how long the
+    trainer waits for all workers to join, and ``rollout_timeout_s``, how long for a worker's
+    rollout or its answer (s)."""
 
     launcher: str = "mp"
     port: int = 10003  # TorchRL's default (its TCP_PORT)
     connect_timeout_s: float = 120.0
+    rollout_timeout_s: float = 3600.0  # a worker silent this long (a host cut off) ends the run
 
     def __post_init__(self):
         if self.launcher not in LAUNCHERS:
             raise ValueError(f"--launcher must be one of {', '.join(LAUNCHERS)}, got {self.launcher!r}")
         check_port(self.port, "--master-port")
-        if not self.connect_timeout_s > 0:
-            raise ValueError(f"--connect-timeout must be > 0 s, got {self.connect_timeout_s!r}")
+        for flag, value in (
+            ("--connect-timeout", self.connect_timeout_s),
+            ("--rollout-timeout", self.rollout_timeout_s),
+        ):
+            if not value > 0:
+                raise ValueError(f"{flag} must be > 0 s, got {value!r}")
 
 
 def check_port(port: int, flag: str) -> None:
@@ -115,14 +121,15 @@ def make_distributed_collector(makers: list, actor, frames_per_batch: int, total
     """TorchRL's synchronous ``DistributedCollector`` over one worker per environment maker in
     ``makers``, its rollouts ``(N, E / N, T)`` handed back as ``(E, T)`` like the multi-process
     collector's (``cat_results=0``). Refuses (ValueError) a port in use and workers that do not
-    join within ``how.connect_timeout_s``."""
-    # TorchRL builds one worker's environments here to shape its receive buffers and samples the
-    # policy on them: this process's torch stream is put back afterwards
-    rng = torch.get_rng_state()
+    join within ``how.connect_timeout_s``; this host's workers of a failed start are stopped."""
+    check_port_free(how.port)  # before TorchRL starts any worker
     if how.launcher == "remote":
         print(f"waiting for {len(makers)} workers at {trainer_address()}:{how.port} (python -m agents.worker "
               f"--rank K --num-collectors {len(makers)} --master-addr {trainer_address()} --master-port "
               f"{how.port})", file=sys.stderr, flush=True)  # fmt: skip
+    # TorchRL builds one worker's environments here and collects one rollout of them to shape its
+    # receive buffers: this process's torch stream is put back afterwards
+    rng, before = torch.get_rng_state(), set(multiprocessing.active_children())
     try:
         with connect_timeout(how.connect_timeout_s):
             collector = DistributedCollector(
@@ -130,53 +137,62 @@ def make_distributed_collector(makers: list, actor, frames_per_batch: int, total
                 launcher=LAUNCHERS[how.launcher], backend="gloo", tcp_port=how.port, reset_at_each_iter=False,
                 device=device, postproc=lambda batch: batch.contiguous().reshape(-1, batch.shape[-1]),
             )  # fmt: skip
-    except dist.DistNetworkError as err:
+    except (dist.DistError, RuntimeError) as err:
+        for job in set(multiprocessing.active_children()) - before:  # the workers it started
+            job.kill()
+            job.join(timeout=10)
         close_group()
-        if "EADDRINUSE" in str(err) or "address already in use" in str(err):
-            raise ValueError(f"--master-port {how.port}: the port is in use on this host") from None
-        raise ValueError(f"--master-port {how.port}: {str(err).splitlines()[0][:200]}") from None
-    except (dist.DistStoreError, dist.DistError, RuntimeError) as err:
-        close_group()
+        first = str(err).splitlines()[0][:200] if str(err) else type(err).__name__
         if how.launcher == "remote":
             raise ValueError(
                 f"the {len(makers)} workers did not all join port {how.port} of this host within "
-                f"{how.connect_timeout_s:g} s (--connect-timeout); start each with python -m agents.worker "
-                f"--rank K --num-collectors {len(makers)} --master-addr {trainer_address()} "
-                f"--master-port {how.port}"
+                f"{how.connect_timeout_s:g} s (--connect-timeout), or failed while starting ({first}); "
+                f"start each with python -m agents.worker --rank K --num-collectors {len(makers)} "
+                f"--master-addr {trainer_address()} --master-port {how.port}"
             ) from None
-        raise ValueError(f"the collector workers did not start ({str(err).splitlines()[0][:200]})") from None
+        raise ValueError(f"the collector workers did not start ({first})") from None
     finally:
         torch.set_rng_state(rng)
-    dist.distributed_c10d._set_pg_timeout(ROLLOUT_TIMEOUT)  # joined: now wait for rollouts as long as TorchRL
+    # joined: from now on a worker's rollout or weights may take up to --rollout-timeout (torch's
+    # private setter: the public init_process_group timeout is also the connect timeout)
+    dist.distributed_c10d._set_pg_timeout(timedelta(seconds=how.rollout_timeout_s))
     return collector
+
+
+def check_port_free(port: int) -> None:
+    """ValueError naming ``port`` when this host cannot listen on it (another run holds it)."""
+    with socket.socket() as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(("", port))
+        except OSError as err:
+            raise ValueError(
+                f"--master-port {port}: this host cannot listen on it ({err.strerror})"
+            ) from None
 
 
 def trainer_address() -> str:
     """The address TorchRL's remote launcher listens on: this host name's (``socket.gethostbyname``)."""
-    try:
-        return socket.gethostbyname(socket.gethostname())
-    except OSError:
-        return socket.gethostname()
+    return socket.gethostbyname(socket.gethostname())
 
 
 def lost_worker(
-    collector: DistributedCollector, err: BaseException, update: int, checkpointed: int
+    collector: DistributedCollector, err: BaseException, update: int, checkpointed: int, first_envs: list[int]
 ) -> WorkerLost:
     """The ``WorkerLost`` for a collector ``err`` after ``update`` updates: the workers of this host
-    that are no longer alive, by number and exit code, else the peer that gloo names."""
-    per = getattr(collector, "env_constructors", [])
+    that are no longer alive, by number, first environment and exit code, else the peer that gloo
+    names (a remote worker: its host's address)."""
     dead = [
-        f"collector worker {k} (rank {k + 1}, environments from {per[k].args[3]}) exited with code "
+        f"collector worker {k} (rank {k + 1}, environments from {first_envs[k]}) exited with code "
         f"{job.exitcode}"
         for k, job in enumerate(getattr(collector, "jobs", []))
-        if hasattr(job, "is_alive") and not job.is_alive()
+        if not job.is_alive()
     ]
     peer = re.search(r"\[([^\]]+)\]:(\d+)", str(err))
     named = "; ".join(dead) or (
-        f"the connection to the collector worker at {peer.group(1)} (its port {peer.group(2)}) broke"
-        if peer
-        else "a collector worker stopped answering"
-    )
+        f"the connection to the collector worker at {peer.group(1)} broke" if peer else "a collector worker "
+        "stopped answering"
+    )  # fmt: skip
     advice = (
         f"--resume continues from update {checkpointed}" if checkpointed else "no checkpoint was written yet"
     )
@@ -190,16 +206,20 @@ def broken_connection(err: BaseException) -> bool:
 
 
 def close_collector(collector: DistributedCollector, failed: bool) -> None:
-    """Shut the workers down; after a failure, without waiting on the ones that cannot answer:
-    this host's are stopped, and the process group is left either way."""
+    """Shut the workers down (TorchRL's shutdown); after a failure, or when that fails, without
+    waiting on workers that cannot answer: this host's are stopped. The process group is left
+    either way, so that the process can start another run."""
     if not failed:
-        collector.shutdown()
-        return
-    for job in getattr(collector, "jobs", []):
-        if hasattr(job, "is_alive") and job.is_alive():
-            job.kill()
-            job.join(timeout=10)
-    collector._shutdown = True  # its own shutdown would wait on the lost worker's answer
+        try:
+            collector.shutdown()
+        except Exception:  # a worker lost after the last rollout: its answer never comes
+            failed = True
+    if failed:
+        for job in getattr(collector, "jobs", []):
+            if job.is_alive():
+                job.kill()
+                job.join(timeout=10)
+        collector._shutdown = True  # its own shutdown would wait on the lost worker's answer
     close_group()
 
 

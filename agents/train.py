@@ -106,6 +106,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--connect-timeout", type=positive_float, default=None,
         help="distributed only: seconds to wait for every worker to join (default 120)",
     )  # fmt: skip
+    hosts.add_argument(
+        "--rollout-timeout", type=positive_float, default=None,
+        help="distributed only: seconds to wait for a worker's rollout or answer before the run ends "
+        "naming it (a host cut off from the network sends no error; default 3600)",
+    )  # fmt: skip
     parser.add_argument(
         "--threads", type=int, default=default["threads"],
         help="torch threads of each process that steps environments (default %(default)s: at 16 "
@@ -153,7 +158,8 @@ def distributed_settings(args: argparse.Namespace) -> Distributed | None:
     """The distributed backend's settings from parsed flags, or None for the local backend, which
     refuses (UsageError) the flags that only the distributed one reads."""
     given = {"--launcher": args.launcher, "--master-port": args.master_port,
-             "--connect-timeout": args.connect_timeout}  # fmt: skip
+             "--connect-timeout": args.connect_timeout,
+             "--rollout-timeout": args.rollout_timeout}  # fmt: skip
     if args.collector_backend == "local":
         named = [flag for flag, value in given.items() if value is not None]
         if named:
@@ -164,6 +170,7 @@ def distributed_settings(args: argparse.Namespace) -> Distributed | None:
     return Distributed(
         launcher=args.launcher or default.launcher, port=port,
         connect_timeout_s=args.connect_timeout or default.connect_timeout_s,
+        rollout_timeout_s=args.rollout_timeout or default.rollout_timeout_s,
     )  # fmt: skip
 
 

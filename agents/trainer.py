@@ -237,9 +237,9 @@ def _train(
                 for batch in collector:
                     stats = episode_stats(batch)
                     losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
-                    update += 1
                     if not local:
                         collector.update_policy_weights_()
+                    update += 1
                     frames += batch.numel()
                     candidates = candidate_sequences(
                         policy_net(actor), batch, evaluator, config.eval_candidates
@@ -280,7 +280,10 @@ def _train(
                 pass  # Ctrl-C: reported below, once everything is closed
             except Exception as err:
                 if distributed is not None and not interrupt.pressed and broken_connection(err):
-                    lost = lost_worker(collector, err, update, checkpointed)
+                    per = config.num_envs // config.num_collectors
+                    lost = lost_worker(
+                        collector, err, update, checkpointed, [k * per for k in range(config.num_collectors)]
+                    )
                 elif not interrupt.pressed:  # else a collector worker that the same Ctrl-C stopped
                     raise
             finally:

@@ -95,9 +95,10 @@ def main(argv=None) -> int:
             args.rank, "gloo", args.master_addr, args.master_port, args.num_collectors + 1
         )
         print(f"worker {args.rank}: the trainer shut the run down", flush=True)
-    except (RuntimeError, OSError) as err:
-        print(f"error: the trainer at {args.master_addr}:{args.master_port} went away ({str(err)[:200]})",
-              file=sys.stderr, flush=True)  # fmt: skip
+    except Exception as err:  # the trainer gone, or what it sent unusable here: said, not a traceback
+        where = f"{args.master_addr}:{args.master_port}"
+        print(f"error: the trainer at {where} went away or sent what this host cannot use "
+              f"({type(err).__name__}: {str(err)[:200]})", file=sys.stderr, flush=True)  # fmt: skip
         code = 1
     close_group()
     return code

@@ -2,6 +2,7 @@
 
 import multiprocessing
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -72,14 +73,19 @@ def test_a_killed_worker_is_named_and_the_run_resumes(tmp_path):
     with pytest.raises(WorkerLost) as lost:
         train(config, tmp_path, progress=False, on_update=kill_a_worker, distributed=how)
     message = str(lost.value)
-    assert "collector worker" in message and "during update 3" in message
+    assert re.search(
+        r"collector worker [01] \(rank [12], environments from [02]\) exited with code -9", message
+    )
+    assert "during update 3" in message
     assert "--resume continues from update 2" in message
     assert time.monotonic() - start < 300  # no hang
-    assert len(read_metrics(tmp_path / "metrics.csv")) == 2
+    before = read_metrics(tmp_path / "metrics.csv")
+    assert len(before) == 2
     resumed = train(config, tmp_path, resume=True, progress=False, distributed=how)
     assert resumed["finished"] and resumed["update"] == 4
     rows = read_metrics(tmp_path / "metrics.csv")
     assert [r["update"] for r in rows] == [1, 2, 3, 4] and rows[-1]["frames"] == 64
+    np.testing.assert_equal(rows[:2], before)  # the updates done before the loss are kept as they were
 
 
 def test_workers_refuse_bad_addresses_and_ports_without_hanging(capsys):
@@ -107,7 +113,10 @@ def test_the_trainer_refuses_bad_ports_and_absent_workers(tmp_path, capsys):
         taken.listen()
         port = taken.getsockname()[1]
         assert main(distributed(tmp_path / "a", port)) == 2
-    assert f"--master-port {port}: the port is in use on this host" in capsys.readouterr().err
+    assert (
+        f"--master-port {port}: this host cannot listen on it (Address already in use)"
+        in capsys.readouterr().err
+    )
     start = time.monotonic()
     args = distributed(tmp_path / "b", free_port(), ["--launcher", "remote", "--connect-timeout", "3"])
     assert main(args) == 2

@@ -463,7 +463,7 @@ def bench_update(args) -> dict:
                              "update_s": walls, "mean_update_s": sum(walls) / len(walls),
                              "frames_per_s": config.frames_per_update * len(walls) / sum(walls),
                              "final_f1": summary["f1"], "slots": summary["slots"],
-                             **transfer_bytes(config)})  # fmt: skip
+                             **(transfer_bytes(config) if backend == "distributed" else {})})  # fmt: skip
     return {"benchmark": "update", "scenario": args.scenario, "torch_threads": args.threads, "rows": rows}
 
 
@@ -484,12 +484,16 @@ def transfer_bytes(config) -> dict:
     collector = Collector(
         env, actor, frames_per_batch=per, total_frames=per, auto_register_policy_transforms=False
     )
-    step = next(iter(collector)).exclude("collector")
+    step = next(iter(collector))  # its ("collector", "traj_ids") travel too
     collector.shutdown()
-    size = lambda td: sum(v.numel() * v.element_size() for v in td.values(True, True))  # noqa: E731
     workers = config.num_collectors
-    return {"rollout_bytes": size(step) * config.ppo.n_steps * workers,
-            "weights_bytes": size(TensorDict.from_module(actor)) * workers}  # fmt: skip
+    return {"rollout_bytes": tensor_bytes(step) * config.ppo.n_steps * workers,
+            "weights_bytes": tensor_bytes(TensorDict.from_module(actor)) * workers}  # fmt: skip
+
+
+def tensor_bytes(td) -> int:
+    """Bytes of every tensor in the TensorDict ``td``."""
+    return sum(v.numel() * v.element_size() for v in td.values(True, True))
 
 
 def print_update(result: dict) -> None:
@@ -501,7 +505,7 @@ def print_update(result: dict) -> None:
     heads = f"{'workers':>7} {'updates':>8} {'first s':>8} {'s per update':>13} {'frames/s':>9}"
     print(f"{'manifest':<12} {'backend':<12} {heads} {'sent MB/update':>15}")
     for row in result["rows"]:
-        sent = (row["rollout_bytes"] + row["weights_bytes"]) / 1e6 if row["backend"] == "distributed" else 0.0
+        sent = (row["rollout_bytes"] + row["weights_bytes"]) / 1e6 if "rollout_bytes" in row else 0.0
         print(
             f"{row['manifest']:<12} {row['backend']:<12} {row['collectors']:>7} {len(row['update_s']):>8} "
             f"{row['update_s'][0]:>8.0f} {row['mean_update_s']:>13.0f} {row['frames_per_s']:>9.1f} "

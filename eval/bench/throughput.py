@@ -438,7 +438,7 @@ def bench_update(args) -> dict:
     from agents.distributed import Distributed
     from agents.trainer import train
 
-    logging.getLogger("torchrl").setLevel(logging.WARNING)  # importing torchrl's parts resets it
+    logging.getLogger("torchrl").setLevel(logging.ERROR)  # reset by torchrl's imports; warnings break --json
     rows = []
     for manifest in args.manifests:
         for backend in args.backends:

@@ -482,8 +482,9 @@ def test_damaged_checkpoints_are_refused(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_a_checkpoint_with_damaged_running_episodes_is_refused(tmp_path, capsys):
-    """The running episodes are checked before anything is written: wrong shape, or missing, or
-    a checkpoint of the format before they were kept."""
+    """The running episodes are checked before anything is written: wrong shape, or not what a
+    checkpoint holds, or a checkpoint of the format before they were kept (None, a checkpoint that
+    holds none, as the distributed backend's, resumes with new episodes: tests/test_distributed)."""
     config = resolve_config(build_parser().parse_args(tiny_args(tmp_path)))
     train(config, tmp_path, progress=False, stop_after=1)
     path = tmp_path / "checkpoint.pt"
@@ -491,7 +492,7 @@ def test_a_checkpoint_with_damaged_running_episodes_is_refused(tmp_path, capsys)
     cases = [
         ({**state, "in_flight": {**state["in_flight"], "episodes": {**state["in_flight"]["episodes"],
           "slot": torch.zeros(3, dtype=torch.long)}}}, "damaged running episodes (slot is not a torch.int64"),
-        ({**state, "in_flight": None}, "damaged running episodes (no episodes"),
+        ({**state, "in_flight": "junk"}, "damaged running episodes (no episodes"),
         ({**state, "format": 3}, "written by an earlier version of the trainer (format 3"),
     ]  # fmt: skip
     before = (tmp_path / "metrics.csv").read_bytes()

@@ -228,6 +228,9 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--collector-backend", "distributed", "--connect-timeout", "0"],
      "argument --connect-timeout: must be a finite number > 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--master-port", "29500"], "--master-port: only with --collector-backend"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--collector-backend", "distributed", "--rollout-timeout", "-1"],
+     "argument --rollout-timeout: must be a finite number > 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--rollout-timeout", "60"], "--rollout-timeout: only with --collector-backend"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--threads", "0"], "--threads must be >= 1, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--log-std-max", "wide"], "must be a number or none, got 'wide'"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--log-std-max", "0"], "--log-std-max must be > log_std_init (0), got 0.0"),
@@ -302,6 +305,7 @@ CASES = [
     (baselines, ["--run", "{adir}"], "lacks ['config.json', 'best_sequence.json']"),
     (baselines, ["--run", "{run}", "--manifest", "deployer6"], "--manifest deployer6: the run"),
     (baselines, ["--budget-steps", "0"], "argument --budget-steps: must be an integer >= 1"),
+    (baselines, ["--score-envs", "0"], "argument --score-envs: must be an integer >= 1"),
     # eval.bench and eval.bench.compare_softdtw
     (bench, ["sim", "--manifest", "{same_name}"], "have the same name 'A'"),
     (bench, ["sim", "--batches", "16,0"], "argument --batches: must be finite numbers > 0, got '16,0'"),

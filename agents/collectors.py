@@ -161,13 +161,6 @@ def make_collector(
             env.core.seed(seed)
         return Collector(env, actor, auto_register_policy_transforms=False, **common), InFlight(env)
     per = config.num_envs // n
-    layout = env.core.snapshot()  # the shapes of one environment's entries
-
-    def mirror() -> dict:
-        tensors = {k: torch.zeros((per,) + v.shape[1:], dtype=v.dtype) for k, v in layout.items()}
-        tensors["torch_rng"] = torch.zeros_like(torch.get_rng_state())
-        return {k: v.share_memory_() for k, v in tensors.items()}
-
     parts = []
     for k in range(n):
         part = None
@@ -189,6 +182,13 @@ def make_collector(
             makers, actor, config.frames_per_update, total_frames, config.device, distributed
         )
         return collector, InFlight(env, held=False)
+    layout = env.core.snapshot()  # the shapes of one environment's entries
+
+    def mirror() -> dict:
+        tensors = {k: torch.zeros((per,) + v.shape[1:], dtype=v.dtype) for k, v in layout.items()}
+        tensors["torch_rng"] = torch.zeros_like(torch.get_rng_state())
+        return {k: v.share_memory_() for k, v in tensors.items()}
+
     mirrors = [mirror() for _ in range(n)]
     makers = [
         functools.partial(worker_envs, config.manifest, config.scenario, per, k * per, config.device, seed)

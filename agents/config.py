@@ -153,6 +153,7 @@ class RunConfig:
     ppo: PPOConfig
     labelling: str
     eval_candidates: int = 3  # the rollout's best episodes scored beside the deterministic sequence
+    eval_draws: int = 0  # fresh sequences drawn from the policy, scored too (runs before them had none)
     n_steps_convention: str = "per environment (SB3)"
     threads: int = 1  # torch threads of each process that steps environments
 
@@ -183,8 +184,9 @@ def make_run_config(
     device: str = "cpu",
     num_collectors: int = 1,
     checkpoint_every: int = 1,
-    eval_envs: int = 8,
+    eval_envs: int = 32,
     eval_candidates: int = 3,
+    eval_draws: int = 3,
     threads: int = 1,
     **ppo,
 ) -> RunConfig:
@@ -206,6 +208,8 @@ def make_run_config(
             raise ValueError(f"--{key} must be >= 1, got {value!r}")
     if eval_candidates < 0:
         raise ValueError(f"--eval-candidates must be >= 0, got {eval_candidates!r}")
+    if eval_draws < 0:
+        raise ValueError(f"--eval-draws must be >= 0, got {eval_draws!r}")
     if threads > 1024:
         raise ValueError(f"--threads must be <= 1024, got {threads!r}")
     if num_envs % num_collectors:
@@ -221,6 +225,6 @@ def make_run_config(
     return RunConfig(
         scenario=scenario.source, manifest=manifest.source, num_envs=num_envs, total_frames=total_frames,
         seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,
-        eval_envs=eval_envs, eval_candidates=eval_candidates, ppo=config,
+        eval_envs=eval_envs, eval_candidates=eval_candidates, eval_draws=eval_draws, ppo=config,
         labelling=scenario.episode.labelling, threads=threads,
     )  # fmt: skip

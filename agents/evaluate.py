@@ -2,9 +2,9 @@
 
 The observation is the slot index, so what the policy does is a fixed sequence: its mean actions
 for slots 0..max_slots-1 (the deterministic sequence), and every episode it samples is another one.
-After each update the trainer scores the deterministic sequence and the rollout's best episodes
-(``candidate_sequences``) on the same evaluation environments and keeps the best of them; the run
-hands it back as ``best_sequence.json`` (``identifying_sequence``).
+After each update the trainer scores the deterministic sequence, the rollout's best episodes and a
+few fresh draws from the policy (``candidate_sequences``) on the same evaluation environments and
+keeps the best of them; the run hands it back as ``best_sequence.json`` (``identifying_sequence``).
 """
 
 from __future__ import annotations
@@ -123,16 +123,34 @@ def rollout_episodes(batch, low: torch.Tensor, high: torch.Tensor, count: int) -
     ]
 
 
-def candidate_sequences(actor_net, batch, core: DeployerCore, count: int) -> list[torch.Tensor]:
-    """The sequences (max_slots, A) an update offers: first the deterministic one, then the
-    rollout's ``count`` best whole episodes (``rollout_episodes``), each continued after its last
-    slot by its own slots again, in turn (an evaluation environment may need more slots; the
-    slots that identified once are the likeliest to identify again, where the deterministic
-    sequence may identify nothing)."""
+def policy_draws(actor_net, core: DeployerCore, count: int, seed: int) -> list[torch.Tensor]:
+    """``count`` whole sequences (max_slots, A), float64, sampled from the policy's Gaussian at every
+    slot and clipped to the action box, as the environment fires them. They come from their own
+    generator (``seed``), so drawing them leaves torch's stream, and so the training, unchanged."""
+    low, high = core.low.cpu(), core.high.cpu()
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        loc, scale = actor_net(torch.arange(core.max_slots, dtype=torch.float32)[:, None])
+        noise = torch.randn((count, *loc.shape), generator=generator, dtype=loc.dtype)
+        draws = (loc + scale * noise).double()
+    return list(torch.maximum(torch.minimum(draws, high), low))
+
+
+def candidate_sequences(
+    actor_net, batch, core: DeployerCore, count: int, draws: int = 0, seed: int = 0
+) -> list[torch.Tensor]:
+    """The sequences (max_slots, A) an update offers: first the deterministic one, then ``draws``
+    fresh whole sequences from the policy (``policy_draws`` with ``seed``), typical of what it
+    samples, then the rollout's ``count`` best whole episodes (``rollout_episodes``; fewer where the
+    rollout holds fewer), the luckiest of thousands by their own return. Each episode is continued
+    after its last slot by its own slots again, in turn (an evaluation environment may need more
+    slots; the slots that identified once are the likeliest to identify again, where the
+    deterministic sequence may identify nothing)."""
     mean = policy_actions(actor_net, core)
+    fresh = policy_draws(actor_net, core, draws, seed) if draws else []
     episodes = rollout_episodes(batch, core.low.cpu(), core.high.cpu(), count) if count else []
     cycle = lambda e: e[torch.arange(core.max_slots) % len(e)]  # noqa: E731
-    return [mean] + [cycle(e) for e in episodes]
+    return [mean] + fresh + [cycle(e) for e in episodes]
 
 
 def score_candidates(candidates: list[torch.Tensor], core: DeployerCore, seed: int) -> list[dict]:
@@ -145,9 +163,13 @@ def score_candidates(candidates: list[torch.Tensor], core: DeployerCore, seed: i
     return scores
 
 
-def candidate_name(index: int) -> str:
-    """What candidate ``index`` of ``candidate_sequences`` is, in words."""
-    return "the deterministic sequence" if index == 0 else f"the rollout's episode {index} by return"
+def candidate_name(index: int, draws: int) -> str:
+    """What candidate ``index`` of ``candidate_sequences`` with ``draws`` policy draws is, in words."""
+    if index == 0:
+        return "the deterministic sequence"
+    if index <= draws:
+        return f"the policy's draw {index}"
+    return f"the rollout's episode {index - draws} by return"
 
 
 def identifying_sequence(actions: torch.Tensor, core: DeployerCore) -> tuple[Sequence, dict]:

@@ -6,8 +6,8 @@ per step (paper Eq. 11's C_GT and C_RW); the mean PPO loss terms and the clip fr
 evaluation after the update (``agents.evaluate.evaluate_sequence``): the deterministic sequence's
 mean return, F1, slots, thruster on-time (s) and wheel energy (J) on the fixed evaluation
 environments, then which of the update's candidate sequences scored best there (0 the
-deterministic one, k the rollout's k-th best episode: ``agents.evaluate.candidate_sequences``) and
-its return, which chooses the run's best sequence.
+deterministic one, 1 to eval_draws the policy's fresh draws, then the rollout's best episodes:
+``agents.evaluate.candidate_sequences``) and its return, which chooses the run's best sequence.
 """
 
 from __future__ import annotations

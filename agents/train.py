@@ -127,8 +127,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--eval-candidates", type=int, default=default["eval_candidates"],
         help="the rollout's best whole episodes scored after every update beside the deterministic "
-        "sequence, as candidates for the best sequence (default %(default)s; 0: the deterministic "
-        "sequence only, as SB3's EvalCallback)",
+        "sequence, as candidates for the best sequence (default %(default)s; with --eval-draws 0, "
+        "0 scores the deterministic sequence only, as SB3's EvalCallback)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--eval-draws", type=int, default=default["eval_draws"],
+        help="whole sequences drawn afresh from the policy after every update and scored as "
+        "candidates too, from their own random stream, so the training is unchanged (default %(default)s)",
     )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     table = parser.add_argument_group(
@@ -149,7 +154,7 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         total_frames=args.total_frames,
         seed=args.seed, device=args.device, num_collectors=args.num_collectors,
         checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs,
-        eval_candidates=args.eval_candidates, threads=args.threads,
+        eval_candidates=args.eval_candidates, eval_draws=args.eval_draws, threads=args.threads,
         **{f.name: getattr(args, f.name) for f in FLAGS},
     )  # fmt: skip
 
@@ -238,7 +243,7 @@ def main(argv=None) -> int:
     print(
         f"trained {summary['frames']} frames in {time.perf_counter() - start:.0f} s -> {args.out}\n"
         f"best sequence (update {summary['best_update']} of {summary['update']}, "
-        f"{candidate_name(summary['best_candidate'])}, evaluation return "
+        f"{candidate_name(summary['best_candidate'], config.eval_draws)}, evaluation return "
         f"{summary['best_eval_return']:.3f}): {summary['slots']} slot{'s' * (summary['slots'] != 1)}, "
         f"F1 {summary['f1']:.3f} on "
         f"{config.eval_envs} fresh environments, thruster on-time {summary['thruster_on_time_s']:.1f} s "

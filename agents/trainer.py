@@ -19,10 +19,11 @@ describes and writes to ``out``:
 Evaluation: after every update the deterministic policy's sequence is scored on ``eval_envs``
 fixed environments (seed + 1, re-seeded each time, so every update meets the same noise) by its
 Eq. 11 return (``agents.evaluate.evaluate_sequence``), as Stable-Baselines3's ``EvalCallback``
-does, and so are the ``eval_candidates`` best whole episodes of the rollout: the policy sees only
-the slot index, so each sampled episode is an open-loop sequence too, and under the wide Gaussian
-that the entropy bonus keeps, sampled episodes can identify where the mean does not
-(docs/TRAINING.md). The run keeps the sequence of the highest return
+does, and so are ``eval_draws`` whole sequences drawn afresh from the policy (from a stream of
+their own, so the training is unchanged) and the ``eval_candidates`` best whole episodes of the
+rollout: the policy sees only the slot index, so each sampled episode is an open-loop sequence
+too, and under the wide Gaussian that the entropy bonus keeps, sampled episodes can identify
+where the mean does not (docs/TRAINING.md). The run keeps the sequence of the highest return
 (the first, on a tie; in the checkpoint too) with its update's networks and hands it back,
 whatever the later updates do. Its own score comes from other environments (seed + 2), not the
 ones that chose it.
@@ -242,8 +243,9 @@ def _train(
                     update += 1
                     frames += batch.numel()
                     candidates = candidate_sequences(
-                        policy_net(actor), batch, evaluator, config.eval_candidates
-                    )
+                        policy_net(actor), batch, evaluator, config.eval_candidates, config.eval_draws,
+                        seed=config.seed * 1_000_003 + update,  # a stream of their own per update
+                    )  # fmt: skip
                     scores = score_candidates(candidates, evaluator, config.seed + 1)
                     pick = max(range(len(scores)), key=lambda i: (scores[i]["eval_return"], -i))
                     row = {"update": update, "frames": frames, **stats, **losses, **scores[0],

@@ -213,6 +213,35 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
         for slot in range(core.max_slots):
             assert torch.equal(got[slot], episode[slot % len(episode)])
     assert len(candidate_sequences(policy_net(actor), batch, core, 0)) == 1
+    with_draws = candidate_sequences(policy_net(actor), batch, core, 2, draws=3, seed=4)
+    assert len(with_draws) == 6 and torch.equal(with_draws[0], mean)  # mean, 3 draws, 2 episodes
+    for got, want in zip(with_draws[4:], candidates[1:]):
+        assert torch.equal(got, want)
+
+
+def test_policy_draws_are_the_clipped_gaussian_from_their_own_stream():
+    """The policy's fresh draws: the same seed gives the same sequences, torch's stream is left as
+    it was (so the training is unchanged), every action lies in the box, and before clipping they
+    are the policy's Gaussian (mean and spread per slot within sampling error)."""
+    from agents.evaluate import policy_draws, policy_net
+
+    core = DeployerCore(load_manifest("deployer"), load_scenario("speed"), 1, seed=0)
+    net = policy_net(make_actor(1, len(core.low), PPOConfig()))
+    torch.manual_seed(11)
+    before = torch.get_rng_state()
+    draws = policy_draws(net, core, 400, seed=3)
+    assert torch.equal(torch.get_rng_state(), before)
+    assert all(torch.equal(a, b) for a, b in zip(draws, policy_draws(net, core, 400, seed=3)))
+    assert not torch.equal(draws[0], policy_draws(net, core, 1, seed=4)[0])
+    stacked = torch.stack(draws)  # (400, max_slots, A)
+    assert stacked.shape == (400, core.max_slots, len(core.low)) and stacked.dtype == torch.float64
+    assert bool(((stacked >= core.low) & (stacked <= core.high)).all())
+    # SB3's initial policy is N(~0, 1): a wheel voltage (box [-1, 1]) is left unclipped with
+    # probability P(|x| < 1) = 0.683
+    inside = ((stacked > core.low) & (stacked < core.high)).double().mean((0, 1))
+    wheels = (core.low == -1) & (core.high == 1)
+    assert bool(wheels.any())
+    assert torch.allclose(inside[wheels], torch.full_like(inside[wheels], 0.6827), atol=0.03)
 
 
 def test_candidates_dropped_early_change_no_choice():
@@ -395,7 +424,7 @@ def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path):
     assert saved["update"] == best
     sequence = json.loads((tmp_path / "best_sequence.json").read_text())
     assert sequence == json.loads((tmp_path / "best" / "best_sequence.json").read_text())
-    assert max(sequence[0]["thrusters"]) < 1.0  # not the wrecked policy's full commands
+    assert min(sequence[0]["thrusters"]) < 1.0  # not the wrecked policy's full commands
 
 
 @pytest.mark.slow

@@ -222,6 +222,7 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--batch-size", "100"], "--batch-size 100 is larger than a rollout"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--eval-envs", "0"], "--eval-envs must be >= 1, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--eval-candidates", "-1"], "--eval-candidates must be >= 0, got -1"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-draws", "-2"], "--eval-draws must be >= 0, got -2"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--collector-backend", "ray"], "argument --collector-backend: invalid choice"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--collector-backend", "distributed", "--master-port", "70000"],
      "argument --master-port: must be an integer in 1..65533"),

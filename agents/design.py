@@ -1,12 +1,14 @@
 """Designing the actuation sequence by gradient, through the differentiable simulator.
 
-    python -m agents.design --manifest deployer --scenario speed [--max-slots 2] [--starts 3]
-        [--iterations 40] [--realisations 6] [--seed 0] --out runs/design
+    python -m agents.design --manifest deployer --scenario speed [--max-slots 2] [--budget-s T]
+        [--starts 3] [--iterations 40] [--realisations 6] [--seed 0] --out runs/design
 
 The policy PPO learns sees only the slot index, so what it learns is an open-loop sequence. This
 command optimises that sequence directly, as classical optimal input design does. For each slot
 count K = 1..``--max-slots`` and each of ``--starts`` random starts, the actions (K, A) are kept
-within their bounds by ``a = low + (high - low) sigmoid(u)`` and ``u`` is raised by Adam on
+within their bounds by ``a = low + (high - low) sigmoid(u)`` (with ``--budget-s``, the thruster
+duties then scaled down together where they would fire more than T s at full output over the
+sequence, summed over all thrusters: ``within_budget``) and ``u`` is raised by Adam on
 
     J = smooth-min over configuration pairs (i, j) of log( D(m_i, m_j) / (s_i + s_j) )
         - sum over slots of (a1 C_GT + a2 C_RW)
@@ -126,15 +128,31 @@ def bounded(u: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Ten
     return low + (high - low) * torch.sigmoid(u)
 
 
-def optimise(problem: DesignProblem, slots: int, iterations: int, lr: float, generator, bar=None):
+def within_budget(actions: torch.Tensor, manifest: Manifest, budget_s: float | None) -> torch.Tensor:
+    """``actions`` (K, A) with the thruster duties scaled down by one factor where, at full output
+    over their slots, they would fire more than ``budget_s`` s summed over all thrusters (None: no
+    budget). The minimum on-time only shortens firings, so the sequence spends at most the budget."""
+    if budget_s is None:
+        return actions
+    layout = ActionLayout.of(manifest)
+    duties = actions[:, layout.thrusters]
+    spent = duties.sum() * manifest.simulation.slot_duration
+    scale = torch.clamp(budget_s / spent.clamp_min(1e-12), max=1.0)
+    return torch.cat([duties * scale, actions[:, layout.thrusters.stop :]], dim=1)
+
+
+def optimise(
+    problem: DesignProblem, slots: int, iterations: int, lr: float, generator, bar=None, budget_s=None
+):
     """Adam on J from a random start; returns (actions (K, A), J at the start, J at the end)."""
     low, high = ActionLayout.of(problem.manifest).bounds()
     u = torch.randn(slots, low.numel(), generator=generator, dtype=torch.float64).requires_grad_()
     optimiser = torch.optim.Adam([u], lr=lr)
     first = last = None
+    feasible = lambda u: within_budget(bounded(u, low, high), problem.manifest, budget_s)  # noqa: E731
     for _ in range(iterations):
         optimiser.zero_grad()
-        value = problem.objective(bounded(u, low, high))
+        value = problem.objective(feasible(u))
         (-value).backward()
         optimiser.step()
         last = value.item()
@@ -143,7 +161,7 @@ def optimise(problem: DesignProblem, slots: int, iterations: int, lr: float, gen
             bar.update(1)
             bar.set_postfix(J=f"{last:.3f}")
     with torch.no_grad():
-        actions = bounded(u, low, high)
+        actions = feasible(u)
         last = float(problem.objective(actions))
     return actions.detach(), first, last
 
@@ -167,7 +185,9 @@ def design(args) -> dict:
         best = -np.inf
         for slots in range(1, max_slots + 1):
             for start in range(args.starts):
-                actions, first, last = optimise(problem, slots, args.iterations, args.lr, generator, bar)
+                actions, first, last = optimise(
+                    problem, slots, args.iterations, args.lr, generator, bar, args.budget_s
+                )
                 padded = torch.zeros(manifest.simulation.max_slots, width, dtype=torch.float64)
                 padded[:slots] = actions
                 score = evaluate_sequence(padded, scorer, args.seed + 1)  # every candidate: the same noise
@@ -231,6 +251,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-slots", type=positive_int, default=2, help="design sequences of 1..K slots (default 2)"
     )
     parser.add_argument(
+        "--budget-s", type=positive_float, default=None,
+        help="propellant budget: s of thruster on-time at full output over the sequence, summed over all "
+        "thrusters (default: none; the scenario's a1 still charges every second)",
+    )  # fmt: skip
+    parser.add_argument(
         "--starts", type=positive_int, default=3, help="random starts per slot count (default 3)"
     )
     parser.add_argument(
@@ -246,8 +271,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="s; width of the smooth surrogate of the minimum on-time in the gradient (default 0.005)",
     )  # fmt: skip
     parser.add_argument(
-        "--eval-envs", type=positive_int, default=8, help="environments that score each candidate (default 8)"
-    )
+        "--eval-envs", type=positive_int, default=32,
+        help="environments that score each candidate, and as many others that score the chosen one "
+        "(default 32)",
+    )  # fmt: skip
     parser.add_argument(
         "--seed", type=seed_int, default=0, help="seed of the starts and the noise (default 0)"
     )
@@ -264,7 +291,6 @@ def main(argv=None) -> int:
     except (ManifestError, ScenarioError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    slots = f"{summary['slots']} slot{'s' * (summary['slots'] != 1)}"
     slots = f"{summary['slots']} slot{'s' * (summary['slots'] != 1)}"
     print(f"designed {summary['candidates']} sequences in {summary['wall_s']:.0f} s -> {args.out}")
     print(

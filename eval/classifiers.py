@@ -1,18 +1,18 @@
 """Sequence x classifier: identification accuracy of soft-DTW, least squares and likelihood.
 
-    python -m eval.classifiers --runs runs/default runs/prbs-10 ... [--noise 1,2,4] [--series 10]
-        [--methods softdtw,lsq,likelihood] [--seed 0] [--json]
+    python -m eval.classifiers --runs runs/default runs/prbs-10 ... [--noise 1,2,4]
+        [--vary both|sensor|actuation] [--series 10] [--methods softdtw,lsq,likelihood] [--seed 0] [--json]
 
 Every folder is a training run or a folder of ``eval.excitations`` (config.json, best_sequence.json,
 classifier.pt). Its sequence is simulated (``vecsim.simulate``) at every candidate configuration,
-``--series`` noisy spacecraft each, with the sensor and the actuation noise both multiplied by each
-``--noise`` factor, and every response is classified by each method: ``softdtw``, the folder's
-classifier (calibrated at 1x); ``lsq``, the least-squares inertia estimate
-(``vecsim.inertia_estimation``); ``likelihood``, the multiple-model likelihood
-(``vecsim.multiple_model``). The classical methods assume the manifest's 1x noise too. For each:
-the accuracy of the nearest (most likely) configuration with its 95% Wilson interval, the share of
-responses the method's open set calls "unknown" (chi-square or calibrated threshold), and the
-sequence's slots, thruster on-time (s at full output, all thrusters) and wheel energy (J), the
+``--series`` noisy spacecraft each, with the noise that ``--vary`` names (the sensor's, the
+actuation's, or both, the default) multiplied by each ``--noise`` factor, and every response is
+classified by each method: ``softdtw``, the folder's classifier (calibrated at 1x); ``lsq``, the
+least-squares inertia estimate (``vecsim.inertia_estimation``); ``likelihood``, the multiple-model
+likelihood (``vecsim.multiple_model``). The classical methods assume the manifest's 1x noise too.
+For each: the accuracy of the nearest (most likely) configuration with its 95% Wilson interval, the
+share of responses the method's open set calls "unknown" (chi-square or calibrated threshold), and
+the sequence's slots, thruster on-time (s at full output, all thrusters) and wheel energy (J), the
 means of the 1x responses.
 """
 
@@ -36,12 +36,15 @@ from vecsim.scenario import candidate_stages
 from vecsim.simulate import simulate
 
 METHODS = ("softdtw", "lsq", "likelihood")
-COLUMNS = ["sequence", "method", "noise", "responses", "correct", "accuracy", "ci_low", "ci_high", "unknown",
-           "slots", "thruster_on_time_s", "wheel_energy_j"]  # fmt: skip
+VARIED = ("both", "sensor", "actuation")
+COLUMNS = ["sequence", "method", "vary", "noise", "responses", "correct", "accuracy", "ci_low", "ci_high",
+           "unknown", "slots", "thruster_on_time_s", "wheel_energy_j"]  # fmt: skip
 
 
-def compare(folder: Path, noise: list[float], series: int, methods: list[str], seed: int) -> list[dict]:
-    """The rows (``COLUMNS``) of one folder."""
+def compare(
+    folder: Path, noise: list[float], series: int, methods: list[str], seed: int, vary: str = "both"
+) -> list[dict]:
+    """The rows (``COLUMNS``) of one folder, with the noise ``vary`` names multiplied."""
     run = load_run(folder)
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
@@ -49,7 +52,9 @@ def compare(folder: Path, noise: list[float], series: int, methods: list[str], s
     counts = {(m, k): [0, 0, 0] for m in methods for k in noise}
     usage = []
     for k in noise:
-        noisy = scale_noise(manifest, sensor=k, actuation=k)
+        noisy = scale_noise(
+            manifest, sensor=k if vary != "actuation" else 1.0, actuation=k if vary != "sensor" else 1.0
+        )
         for index, stage in enumerate(stages):
             out = simulate(noisy, stage, sequence, realisations=series, seed=seed + 1000 * index)
             if k == 1.0:
@@ -75,7 +80,8 @@ def compare(folder: Path, noise: list[float], series: int, methods: list[str], s
     for (method, k), (correct, total, unknown) in counts.items():
         low, high = wilson(correct, total)
         rows.append({
-            "sequence": folder.name, "method": method, "noise": k, "responses": total, "correct": correct,
+            "sequence": folder.name, "method": method, "vary": vary, "noise": k, "responses": total,
+            "correct": correct,
             "accuracy": correct / total, "ci_low": low, "ci_high": high, "unknown": unknown / total,
             "slots": len(sequence),
             "thruster_on_time_s": on_time, "wheel_energy_j": energy,
@@ -88,7 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--runs", type=input_dir, nargs="+", required=True, help="run or excitation folders")
     parser.add_argument(
         "--noise", type=number_list(), default=[1.0, 2.0, 4.0],
-        help="multipliers of the sensor and actuation noise together (default 1,2,4)",
+        help="multipliers of the noise --vary names (default 1,2,4)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--vary", choices=VARIED, default="both",
+        help="which noise --noise multiplies: the gyro's (sensor), the actuators' output errors and the "
+        "disturbance torque (actuation), or both together (default both); the other stays at 1x",
     )  # fmt: skip
     parser.add_argument(
         "--series", type=positive_int, default=10, help="responses per configuration (default 10)"
@@ -115,7 +126,7 @@ def main(argv=None) -> int:
         rows = [
             row
             for folder in args.runs
-            for row in compare(folder, args.noise, args.series, methods, args.seed)
+            for row in compare(folder, args.noise, args.series, methods, args.seed, args.vary)
         ]
     except (RunError, UsageError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
@@ -123,7 +134,8 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
-    print("| sequence | method | noise | accuracy (95% CI) | unknown | slots | thruster s | wheel J |")
+    noise = f"{args.vary} noise"
+    print(f"| sequence | method | {noise} | accuracy (95% CI) | unknown | slots | thruster s | wheel J |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x | {r['accuracy']:.3f} "

@@ -22,6 +22,17 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys):
         assert row["ci_low"] <= row["accuracy"] <= row["ci_high"] and 0 <= row["unknown"] <= 1
         assert 0 < row["thruster_on_time_s"] <= 20 * 1.1
     assert next(r for r in rows if r["method"] == "lsq" and r["noise"] == 1.0)["accuracy"] == 1.0
+    assert {r["vary"] for r in rows} == {"both"}
+    # one noise at a time: at 1x every choice simulates the same responses
+    for vary in ("sensor", "actuation"):
+        assert main(["--runs", str(folder), "--series", "2", "--noise", "1,4", "--vary", vary,
+                     "--methods", "lsq", "--json"]) == 0  # fmt: skip
+        alone = json.loads(capsys.readouterr().out)
+        assert [(r["vary"], r["noise"]) for r in alone] == [(vary, 1.0), (vary, 4.0)]
+        same = next(r for r in rows if r["method"] == "lsq" and r["noise"] == 1.0)
+        assert {k: v for k, v in alone[0].items() if k != "vary"} == {
+            k: v for k, v in same.items() if k != "vary"
+        }
     assert main(["--runs", str(folder), "--methods", "dtw"]) == 2
     assert "--methods: ['dtw'] not among softdtw, lsq, likelihood" in capsys.readouterr().err
     assert main(["--runs", str(folder), "--noise", "2"]) == 2

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from agents.design import DesignProblem, bounded, main
+from agents.design import DesignProblem, bounded, main, within_budget
 from vecsim.action import ActionLayout
 from vecsim.manifest import load_manifest
 from vecsim.scenario import load_scenario
@@ -71,3 +71,31 @@ def test_bad_arguments_are_refused(tmp_path, capsys):
     assert "--starts" in capsys.readouterr().err
     assert main(["--scenario", "nosuch", "--out", str(tmp_path / "x")]) == 2
     assert "nosuch" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--budget-s", "-1", "--out", str(tmp_path / "x")])
+    assert "--budget-s" in capsys.readouterr().err
+
+
+def test_the_budget_holds_in_the_simulated_on_time():
+    """``within_budget`` scales every thruster duty by one factor to the budget (T s at full output
+    over the sequence, all thrusters) and leaves wheels, rods and a sequence within it as they are;
+    the simulated on-time of the scaled sequence is at most T."""
+    from vecsim.sequence import Sequence
+    from vecsim.simulate import simulate
+
+    manifest = load_manifest("deployer")
+    layout = ActionLayout.of(manifest)
+    low, high = layout.bounds()
+    u = torch.randn(3, layout.size, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    actions = bounded(u, low, high)
+    slot = manifest.simulation.slot_duration
+    full = float(actions[:, layout.thrusters].sum()) * slot
+    scaled = within_budget(actions, manifest, 0.25 * full)
+    ratio = scaled[:, layout.thrusters] / actions[:, layout.thrusters]
+    torch.testing.assert_close(ratio, torch.full_like(ratio, 0.25))
+    assert torch.equal(scaled[:, layout.thrusters.stop :], actions[:, layout.thrusters.stop :])
+    assert torch.equal(within_budget(actions, manifest, 2 * full), actions)
+    assert within_budget(actions, manifest, None) is actions
+    sequence = Sequence(actions=scaled.numpy(), durations=[slot] * 3)
+    out = simulate(manifest, 0, sequence, realisations=2, seed=0)
+    assert float(out["thruster_on_time"].sum(-1).max()) <= 0.25 * full + 1e-9

@@ -214,7 +214,9 @@ def design(args) -> dict:
 def write_outputs(args, manifest, scenario, sequence, classifier, rows) -> None:
     """config.json, best_sequence.json, classifier.pt, design.csv and the two figures."""
     out = args.out
-    config = make_run_config(scenario=scenario.source, manifest=manifest.source, seed=args.seed)
+    config = make_run_config(
+        scenario=scenario.source, manifest=manifest.source, seed=args.seed, eval_envs=args.eval_envs
+    )
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
     (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
     classifier.save(out / "classifier.pt")

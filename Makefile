@@ -42,7 +42,7 @@ runs/default/summary.json: | $(VENV)/.installed
 	$(MAKE) train
 runs/%-50/summary.json: | $(VENV)/.installed
 	$(PY) -m agents.train --num-envs 16 --scenario $* --n-steps 20 --total-frames 16000 --seed 0 \
-		--out runs/$*-50 --overwrite --no-progress
+		--eval-envs 8 --eval-draws 0 --out runs/$*-50 --overwrite --no-progress
 
 figures: runs/default/summary.json runs/speed-50/summary.json runs/fuel-50/summary.json
 	rm -f $(FIGURES)/*.png $(FIGURES)/robustness.csv

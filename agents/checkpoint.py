@@ -87,9 +87,8 @@ def load_checkpoint(path: Path, config: RunConfig) -> dict:
     # total_frames only says when to stop (the learning rate is constant), so a run may be extended
     changed = sorted(k for k in wanted if k != "total_frames" and saved.get(k) != wanted[k])
     if changed:
-        raise CheckpointError(
-            f"{path}: saved with other settings ({', '.join(changed)}); resume with the same flags"
-        )
+        differ = ", ".join(f"{k} {saved.get(k)!r}, now {wanted[k]!r}" for k in changed)
+        raise CheckpointError(f"{path}: saved with other settings ({differ}); resume with the same flags")
     counts = [state.get(key) for key in ("update", "frames")]
     if not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts):
         raise CheckpointError(f"{path}: damaged checkpoint (update and frames {counts} are not counts)")

@@ -134,11 +134,12 @@ def within_budget(actions: torch.Tensor, manifest: Manifest, budget_s: float | N
     budget). The minimum on-time only shortens firings, so the sequence spends at most the budget."""
     if budget_s is None:
         return actions
-    layout = ActionLayout.of(manifest)
-    duties = actions[:, layout.thrusters]
-    spent = duties.sum() * manifest.simulation.slot_duration
+    thrusters = ActionLayout.of(manifest).thrusters
+    spent = actions[:, thrusters].sum() * manifest.simulation.slot_duration
     scale = torch.clamp(budget_s / spent.clamp_min(1e-12), max=1.0)
-    return torch.cat([duties * scale, actions[:, layout.thrusters.stop :]], dim=1)
+    scaled = actions.clone()
+    scaled[:, thrusters] = actions[:, thrusters] * scale
+    return scaled
 
 
 def optimise(
@@ -206,7 +207,8 @@ def design(args) -> dict:
     write_outputs(args, manifest, scenario, sequence, classifier, rows)
     summary = {"candidates": len(rows), "best": pick, "best_slots_designed": rows[pick]["slots"],
                "best_eval_return": rows[pick]["eval_return"], "slots": len(sequence), **score,
-               "held_out_accuracy": classifier.calibration["held_out_accuracy"], "wall_s": wall}  # fmt: skip
+               "held_out_accuracy": classifier.calibration["held_out_accuracy"], "budget_s": args.budget_s,
+               "wall_s": wall}  # fmt: skip
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

@@ -244,7 +244,7 @@ def _train(
                     frames += batch.numel()
                     candidates = candidate_sequences(
                         policy_net(actor), batch, evaluator, config.eval_candidates, config.eval_draws,
-                        seed=config.seed * 1_000_003 + update,  # a stream of their own per update
+                        seed=draw_seed(config.seed, update),
                     )  # fmt: skip
                     scores = score_candidates(candidates, evaluator, config.seed + 1)
                     pick = max(range(len(scores)), key=lambda i: (scores[i]["eval_return"], -i))
@@ -305,6 +305,13 @@ def _train(
     if update < total_updates:
         return {"update": update, "frames": frames, "finished": False}
     return finish(config, out, rows, best)
+
+
+def draw_seed(seed: int, update: int) -> int:
+    """The seed of update ``update``'s policy draws, a generator apart from torch's stream (so the
+    training is unchanged) and from the evaluation environments' (seeded (seed + 1) * 100_003 + e,
+    so the draws are independent of the noise that scores them)."""
+    return seed * 1_000_003 + update
 
 
 def networks(modules: dict) -> dict:

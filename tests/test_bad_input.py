@@ -374,7 +374,7 @@ def test_training_into_a_finished_run_is_refused_and_changes_nothing(bad, tmp_pa
     code, _, err = run_command(train, [*TRAIN, "--out", str(out)])
     assert code == 2 and "give --resume to continue that run, --overwrite to replace it" in err
     code, _, err = run_command(train, [*TRAIN, "--out", str(out), "--resume", "--num-envs", "4"])
-    assert code == 2 and "saved with other settings (num_envs)" in err
+    assert code == 2 and "saved with other settings (num_envs " in err
     assert checksum(out) == before
     (out / "tb" / "stale").write_text("an old event file")
     assert run_command(train, [*TRAIN, "--out", str(out), "--overwrite"])[0] == 0

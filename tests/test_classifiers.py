@@ -6,7 +6,7 @@ from eval.classifiers import COLUMNS, main
 from eval.excitations import main as excite
 
 
-def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys):
+def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch):
     folder = tmp_path / "prbs-4"
     assert (
         excite(["prbs", "--slots", "4", "--budget-s", "20", "--realisations", "6", "--out", str(folder)]) == 0
@@ -23,7 +23,23 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys):
         assert 0 < row["thruster_on_time_s"] <= 20 * 1.1
     assert next(r for r in rows if r["method"] == "lsq" and r["noise"] == 1.0)["accuracy"] == 1.0
     assert {r["vary"] for r in rows} == {"both"}
-    # one noise at a time: at 1x every choice simulates the same responses
+    # one noise at a time: at 1x every choice simulates the same responses; at 4x only the one named
+    import eval.classifiers as classifiers
+
+    asked = []
+    original = classifiers.scale_noise
+
+    def recording(manifest, sensor, actuation):
+        asked.append((sensor, actuation))
+        return original(manifest, sensor=sensor, actuation=actuation)
+
+    monkeypatch.setattr(classifiers, "scale_noise", recording)
+    for vary in ("sensor", "actuation"):
+        assert main(["--runs", str(folder), "--series", "1", "--noise", "1,4", "--vary", vary,
+                     "--methods", "lsq", "--json"]) == 0  # fmt: skip
+        capsys.readouterr()
+    monkeypatch.undo()
+    assert asked == [(1.0, 1.0), (4.0, 1.0), (1.0, 1.0), (1.0, 4.0)]
     for vary in ("sensor", "actuation"):
         assert main(["--runs", str(folder), "--series", "2", "--noise", "1,4", "--vary", vary,
                      "--methods", "lsq", "--json"]) == 0  # fmt: skip

@@ -49,7 +49,8 @@ def test_a_small_design_identifies_and_its_files_round_trip(tmp_path, capsys):
         first, last = (float(v) for v in row.split(",")[2:4])
         assert last > first
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["f1"] == 1.0 and summary["slots"] == 1
+    # it identifies all 32 fresh environments (one of them after a second, empty slot of observation)
+    assert summary["f1"] == 1.0 and summary["best_slots_designed"] == 1 and summary["slots"] <= 2
     manifest = load_manifest("deployer")
     slots = json.loads((out / "best_sequence.json").read_text())
     for slot in slots:  # within the bounds, exactly
@@ -68,12 +69,12 @@ def test_bad_arguments_are_refused(tmp_path, capsys):
     assert "--max-slots 20 is more than the manifest's max_slots 10" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--starts", "0", "--out", str(tmp_path / "x")])
-    assert "--starts" in capsys.readouterr().err
+    assert "argument --starts:" in capsys.readouterr().err
     assert main(["--scenario", "nosuch", "--out", str(tmp_path / "x")]) == 2
     assert "nosuch" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--budget-s", "-1", "--out", str(tmp_path / "x")])
-    assert "--budget-s" in capsys.readouterr().err
+    assert "argument --budget-s:" in capsys.readouterr().err
 
 
 def test_the_budget_holds_in_the_simulated_on_time():

@@ -167,9 +167,9 @@ def test_an_episode_spanning_two_rollouts_is_one_episode():
 
 
 def test_the_rollouts_best_whole_episodes_are_the_candidates():
-    """The candidates after the deterministic sequence are the rollout's episodes that began and
-    ended in it, by return, their actions clipped to the box as the environment fired them, and
-    continued by the deterministic sequence."""
+    """The candidates after the deterministic sequence are the policy's draws, then the rollout's
+    episodes that began and ended in it, by return, their actions clipped to the box as the
+    environment fired them, each continued by its own slots again; ``candidate_name`` names them."""
     config = make_run_config(num_envs=3, n_steps=24, batch_size=24, eval_envs=2)
     env = DeployerEnv(3, seed=1)
     torch.manual_seed(1)
@@ -197,7 +197,14 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
                 start = None
     assert len(whole) >= 3 and spanning >= 1
     whole.sort(key=lambda w: -w[0])
-    from agents.evaluate import candidate_sequences, policy_actions, policy_net, rollout_episodes
+    from agents.evaluate import (
+        candidate_name,
+        candidate_sequences,
+        policy_actions,
+        policy_draws,
+        policy_net,
+        rollout_episodes,
+    )
 
     chosen = rollout_episodes(batch, low, high, 2)
     assert len(chosen) == 2
@@ -215,8 +222,11 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
     assert len(candidate_sequences(policy_net(actor), batch, core, 0)) == 1
     with_draws = candidate_sequences(policy_net(actor), batch, core, 2, draws=3, seed=4)
     assert len(with_draws) == 6 and torch.equal(with_draws[0], mean)  # mean, 3 draws, 2 episodes
-    for got, want in zip(with_draws[4:], candidates[1:]):
+    for got, want in zip(with_draws[1:], policy_draws(policy_net(actor), core, 3, seed=4) + candidates[1:]):
         assert torch.equal(got, want)
+    names = [candidate_name(i, 3) for i in (0, 1, 3, 4, 5)]
+    assert names == ["the deterministic sequence", "the policy's draw 1", "the policy's draw 3",
+                     "the rollout's episode 1 by return", "the rollout's episode 2 by return"]  # fmt: skip
 
 
 def test_policy_draws_are_the_clipped_gaussian_from_their_own_stream():
@@ -501,7 +511,7 @@ def test_damaged_checkpoints_are_refused(tmp_path, capsys):
         load_checkpoint(tmp_path / "checkpoint.pt", config)
     foreign = {"format": CHECKPOINT_FORMAT, "config": json.dumps({**config.to_dict(), "seed": 9})}
     torch.save(foreign, tmp_path / "checkpoint.pt")
-    with pytest.raises(CheckpointError, match=r"saved with other settings \(seed\)"):
+    with pytest.raises(CheckpointError, match=r"saved with other settings \(seed 9, now 0\)"):
         load_checkpoint(tmp_path / "checkpoint.pt", config)
     data = (tmp_path / "checkpoint.pt").read_bytes()
     (tmp_path / "checkpoint.pt").write_bytes(data[: len(data) // 2])

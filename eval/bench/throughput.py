@@ -27,7 +27,10 @@ compiles the fused step where inductor's cache does not hold it yet, is timed on
 collection and PPO update together) of ``python -m agents.train`` on each manifest, with the
 environments in this process and split over collector worker processes (``--collectors``), each
 process on ``--threads`` torch threads. The first update is timed from the start of the run, so
-it includes building the environments, starting the workers and compiling the fused step.
+it includes building the environments, starting the workers and compiling the fused step. The
+trainer's evaluation after the update is that of 8 environments without the policy's draws
+(``eval_envs=8, eval_draws=0``, as docs/BENCHMARKS.md measured it); the default (7 sequences on 32
+environments) adds at most 6 s an update on ``deployer`` (0.82 s a 10-slot sequence).
 
 ``train``: training frames per second, and the wall time until the deterministic policy's sequence
 first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environments, open loop),
@@ -35,7 +38,8 @@ for our stack (TorchRL PPO on ``DeployerEnv`` x16) and for Stable-Baselines3's P
 paper-style reference environment, same seed, same Table 1 values, the same frames per update
 (``--n-steps`` per environment x 16 for us, x 16 in SB3's single environment), each within
 ``--budget-s`` seconds of training. This benchmark's own evaluation is not counted; our
-trainer's evaluation after every update (8 environments, one episode) is, as part of training.
+trainer's evaluation after every update is, as part of training: here on 8 environments and
+without the policy's draws (``eval_envs=8, eval_draws=0``, as docs/BENCHMARKS.md measured it).
 """
 
 from __future__ import annotations
@@ -340,7 +344,7 @@ def bench_train(args) -> dict:
     from vecsim.core import DeployerCore
 
     config = make_run_config(scenario=args.scenario, num_envs=16, n_steps=args.n_steps, seed=args.seed,
-                             total_frames=10**9, threads=args.threads)  # fmt: skip
+                             total_frames=10**9, threads=args.threads, eval_envs=8, eval_draws=0)  # fmt: skip
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
     rows = []
 
@@ -446,7 +450,7 @@ def bench_update(args) -> dict:
                 config = make_run_config(
                     scenario=args.scenario, manifest=manifest, num_envs=16, seed=args.seed,
                     n_steps=args.n_steps, total_frames=16 * args.n_steps * args.updates,
-                    num_collectors=collectors, threads=args.threads,
+                    num_collectors=collectors, threads=args.threads, eval_envs=8, eval_draws=0,
                 )  # fmt: skip
                 marks = [time.perf_counter()]
 

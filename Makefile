@@ -19,10 +19,12 @@ $(VENV)/.installed: pyproject.toml setup.py vecsim/_softdtw_kernel.c vecsim/_sof
 	touch $@
 
 # A short default training: speed scenario, 16 environments, 5,120 frames (16 updates of 20 steps
-# per environment), under 2 minutes on 2 cores; ends with a summary of its best sequence.
+# per environment), under 2 minutes on 2 cores (16 evaluation environments, not the trainer's
+# 32: scoring 7 candidates on 32 after every update takes it to 2 minutes); ends with a summary
+# of its best sequence.
 train: $(VENV)/.installed
 	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 5120 --n-steps 20 \
-		--seed 0 --out runs/default --overwrite
+		--eval-envs 16 --seed 0 --out runs/default --overwrite
 
 test: $(VENV)/.installed
 	$(PY) -m ruff check .

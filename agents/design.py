@@ -17,7 +17,10 @@ with the responses of every configuration to the sequence simulated for ``--real
 spacecraft each (the same draws at every iteration) and preprocessed as the classifier sees them
 (``vecsim.identification``): ``m_i`` the mean response of configuration i, ``s_i`` the mean soft-DTW
 divergence of its realisations from ``m_i``, ``D`` the soft-DTW divergence (``vecsim.softdtw``,
-exact gradients), the cost terms those of the scenario's Eq. 11.
+exact gradients), the cost terms those of the scenario's Eq. 11. With ``--distance euclidean``,
+``D`` and ``s_i`` use the time-aligned squared distance instead: the separation, relative to the
+spread, that a likelihood on the gyro rates weighs (``eval.identify --method likelihood``), where
+soft-DTW forgives shifts in time.
 
 Switches: the thrusters' minimum on-time is a jump, so the gradient is taken through its smooth
 surrogate (``vecsim.actuators.pwm_on_time`` with ``smoothing``: a duty below the threshold is led
@@ -75,9 +78,13 @@ class DesignProblem:
     realisations: int
     noise_seed: int
     smoothing: float
+    distance: str = "softdtw"  # between responses: "softdtw", or "euclidean" (time-aligned, squared)
 
     @classmethod
-    def build(cls, manifest: Manifest, scenario: Scenario, realisations: int, seed: int, smoothing: float):
+    def build(
+        cls, manifest: Manifest, scenario: Scenario, realisations: int, seed: int, smoothing: float,
+        distance: str = "softdtw",
+    ):  # fmt: skip
         stages = list(candidate_stages(scenario, manifest))
         configs = [manifest.configuration(s) for s in stages]
         shape = (len(configs), realisations)
@@ -89,7 +96,7 @@ class DesignProblem:
         plant = dataclasses.replace(
             Plant.build(manifest, inertia, realisation, com=com), min_on_smoothing=smoothing
         )
-        return cls(manifest, scenario, plant, realisations, seed + 1, smoothing)
+        return cls(manifest, scenario, plant, realisations, seed + 1, smoothing, distance)
 
     def responses(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Classifier series (C, R, T, 3) of ``actions`` (K, A), and the usage: thruster on-time
@@ -111,8 +118,12 @@ class DesignProblem:
         series, on_time, energy = self.responses(actions)
         gamma = self.scenario.classifier.gamma
         means = series.mean(1)  # (C, T, 3)
-        between = cdist_soft_dtw_normalized(means, None, gamma)  # (C, C)
-        spread = cdist_soft_dtw_normalized(series, means[:, None], gamma)[..., 0].mean(-1)  # (C,)
+        if self.distance == "euclidean":  # what a likelihood on the time-aligned rates weighs
+            between = ((means[:, None] - means[None]) ** 2).sum((-2, -1))  # (C, C)
+            spread = ((series - means[:, None]) ** 2).sum((-2, -1)).mean(-1)  # (C,)
+        else:
+            between = cdist_soft_dtw_normalized(means, None, gamma)  # (C, C)
+            spread = cdist_soft_dtw_normalized(series, means[:, None], gamma)[..., 0].mean(-1)  # (C,)
         i, j = torch.triu_indices(len(means), len(means), 1)
         ratio = between[i, j].clamp_min(1e-12) / (spread[i] + spread[j]).clamp_min(1e-12)
         separation = -temperature * torch.logsumexp(-torch.log(ratio) / temperature, 0)
@@ -175,7 +186,9 @@ def design(args) -> dict:
             f"--max-slots {max_slots} is more than the manifest's max_slots {manifest.simulation.max_slots}"
         )
     torch.manual_seed(args.seed)
-    problem = DesignProblem.build(manifest, scenario, args.realisations, args.seed, args.smoothing)
+    problem = DesignProblem.build(
+        manifest, scenario, args.realisations, args.seed, args.smoothing, args.distance
+    )
     generator = torch.Generator().manual_seed(args.seed)
     candidates, rows = [], []
     start_time = time.perf_counter()
@@ -269,6 +282,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--realisations", type=positive_int, default=6,
         help="noisy spacecraft per configuration in the objective (default 6)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--distance", choices=("softdtw", "euclidean"), default="softdtw",
+        help="distance between responses in the objective: the soft-DTW divergence the classifier "
+        "uses (default), or the time-aligned squared distance that a likelihood on the rates weighs",
     )  # fmt: skip
     parser.add_argument(
         "--smoothing", type=positive_float, default=0.005,

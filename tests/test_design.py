@@ -11,11 +11,14 @@ from vecsim.manifest import load_manifest
 from vecsim.scenario import load_scenario
 
 
-def test_gradients_match_central_differences_through_every_actuator():
+@pytest.mark.parametrize("distance", ["softdtw", "euclidean"])
+def test_gradients_match_central_differences_through_every_actuator(distance):
     """Double precision, one slot: d J / d u of a thruster duty (between PWM kinks), a wheel
-    voltage and a rod dipole equal central differences."""
+    voltage and a rod dipole equal central differences, with either distance."""
     manifest = load_manifest("deployer")
-    problem = DesignProblem.build(manifest, load_scenario("speed"), 2, seed=0, smoothing=0.005)
+    problem = DesignProblem.build(
+        manifest, load_scenario("speed"), 2, seed=0, smoothing=0.005, distance=distance
+    )
     layout = ActionLayout.of(manifest)
     low, high = layout.bounds()
     target = torch.full((1, layout.size), 0.5, dtype=torch.float64)

@@ -1,11 +1,11 @@
 """Designing the actuation sequence by gradient, through the differentiable simulator.
 
-    python -m agents.design --manifest deployer --scenario speed [--max-slots 2] [--budget-s T]
-        [--starts 3] [--iterations 40] [--realisations 6] [--seed 0] --out runs/design
+    python -m agents.design --manifest deployer --scenario speed [--min-slots 1] [--max-slots 2]
+        [--budget-s T] [--starts 3] [--iterations 40] [--realisations 6] [--seed 0] --out runs/design
 
 The policy PPO learns sees only the slot index, so what it learns is an open-loop sequence. This
 command optimises that sequence directly, as classical optimal input design does. For each slot
-count K = 1..``--max-slots`` and each of ``--starts`` random starts, the actions (K, A) are kept
+count K = ``--min-slots``..``--max-slots`` and each of ``--starts`` random starts, the actions (K, A) are kept
 within their bounds by ``a = low + (high - low) sigmoid(u)`` (with ``--budget-s``, the thruster
 duties then scaled down together where they would fire more than T s at full output over the
 sequence, summed over all thrusters: ``within_budget``) and ``u`` is raised by Adam on
@@ -20,7 +20,12 @@ divergence of its realisations from ``m_i``, ``D`` the soft-DTW divergence (``ve
 exact gradients), the cost terms those of the scenario's Eq. 11. With ``--distance euclidean``,
 ``D`` and ``s_i`` use the time-aligned squared distance instead: the separation, relative to the
 spread, that a likelihood on the gyro rates weighs (``eval.identify --method likelihood``), where
-soft-DTW forgives shifts in time.
+soft-DTW forgives shifts in time. With ``--distance likelihood``, the ratio of pair (i, j) is the
+chi-square distance that the multiple-model likelihood (``vecsim.multiple_model``) sees between
+them: the mean of ``(n_i - n_j)^T C_j^-1 (n_i - n_j)`` and its mirror, ``n_i`` the noise-free response
+of configuration i and ``C_j = sigma^2 I + D_j D_j^T`` the covariance of j's measured response, from
+the gyro noise and each actuator error source at its manifest 1-sigma (first order), so that a
+difference the thruster errors could also make counts for little.
 
 Switches: the thrusters' minimum on-time is a jump, so the gradient is taken through its smooth
 surrogate (``vecsim.actuators.pwm_on_time`` with ``smoothing``: a duty below the threshold is led
@@ -56,6 +61,7 @@ from vecsim.core import DeployerCore
 from vecsim.dynamics import Plant, initial_state
 from vecsim.identification import boxcar_means, relative_series
 from vecsim.manifest import Manifest, ManifestError, load_manifest
+from vecsim.multiple_model import residual_model, simulated_responses, whitened
 from vecsim.noise import draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_sequence
 from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
@@ -78,7 +84,10 @@ class DesignProblem:
     realisations: int
     noise_seed: int
     smoothing: float
-    distance: str = "softdtw"  # between responses: "softdtw", or "euclidean" (time-aligned, squared)
+    configurations: tuple = ()  # the C candidate configurations (``Manifest.configuration``)
+    distance: str = (
+        "softdtw"  # between responses: "softdtw", "euclidean" (time-aligned, squared), "likelihood"
+    )
 
     @classmethod
     def build(
@@ -96,7 +105,7 @@ class DesignProblem:
         plant = dataclasses.replace(
             Plant.build(manifest, inertia, realisation, com=com), min_on_smoothing=smoothing
         )
-        return cls(manifest, scenario, plant, realisations, seed + 1, smoothing, distance)
+        return cls(manifest, scenario, plant, realisations, seed + 1, smoothing, tuple(configs), distance)
 
     def responses(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Classifier series (C, R, T, 3) of ``actions`` (K, A), and the usage: thruster on-time
@@ -113,19 +122,36 @@ class DesignProblem:
         series = relative_series(boxcar_means(rates[..., 1:, :], per_mean), clf.rate_scale)
         return series, usage.thruster_on_time, usage.wheel_energy
 
+    def likelihood_distances(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The symmetrised chi-square distances (C, C) between the configurations' noise-free
+        responses to ``actions`` (K, A) (module docstring), and their usage: thruster on-time (C, N)
+        s and wheel energy (C, M) J."""
+        durations = [self.manifest.simulation.slot_duration] * actions.shape[0]
+        responses, usage = simulated_responses(
+            self.manifest, actions, durations, self.configurations, torch.zeros(1, 3), self.smoothing
+        )
+        nominal, D, noise = residual_model(self.manifest, responses[0])  # (C, L), (C, L, P)
+        quad, _ = whitened(nominal[:, None] - nominal[None], D[None], noise)  # (C, C): i under j's model
+        return (quad + quad.T) / 2, usage.thruster_on_time[0, :, 0], usage.wheel_energy[0, :, 0]
+
     def objective(self, actions: torch.Tensor, temperature: float = 0.3) -> torch.Tensor:
         """J (module docstring) of ``actions`` (K, A), a 0-dim tensor."""
-        series, on_time, energy = self.responses(actions)
-        gamma = self.scenario.classifier.gamma
-        means = series.mean(1)  # (C, T, 3)
-        if self.distance == "euclidean":  # what a likelihood on the time-aligned rates weighs
-            between = ((means[:, None] - means[None]) ** 2).sum((-2, -1))  # (C, C)
-            spread = ((series - means[:, None]) ** 2).sum((-2, -1)).mean(-1)  # (C,)
+        C = len(self.configurations)
+        i, j = torch.triu_indices(C, C, 1)
+        if self.distance == "likelihood":
+            between, on_time, energy = self.likelihood_distances(actions)
+            ratio = between[i, j].clamp_min(1e-12)
         else:
-            between = cdist_soft_dtw_normalized(means, None, gamma)  # (C, C)
-            spread = cdist_soft_dtw_normalized(series, means[:, None], gamma)[..., 0].mean(-1)  # (C,)
-        i, j = torch.triu_indices(len(means), len(means), 1)
-        ratio = between[i, j].clamp_min(1e-12) / (spread[i] + spread[j]).clamp_min(1e-12)
+            series, on_time, energy = self.responses(actions)
+            means = series.mean(1)  # (C, T, 3)
+            if self.distance == "euclidean":  # what a likelihood on the time-aligned rates weighs
+                between = ((means[:, None] - means[None]) ** 2).sum((-2, -1))  # (C, C)
+                spread = ((series - means[:, None]) ** 2).sum((-2, -1)).mean(-1)  # (C,)
+            else:
+                gamma = self.scenario.classifier.gamma
+                between = cdist_soft_dtw_normalized(means, None, gamma)  # (C, C)
+                spread = cdist_soft_dtw_normalized(series, means[:, None], gamma)[..., 0].mean(-1)  # (C,)
+            ratio = between[i, j].clamp_min(1e-12) / (spread[i] + spread[j]).clamp_min(1e-12)
         separation = -temperature * torch.logsumexp(-torch.log(ratio) / temperature, 0)
         sim, wheels, rew = self.manifest.simulation, self.manifest.wheels, self.scenario.reward
         thruster_cost = on_time.sum(-1).mean() / (self.manifest.n_thrusters * sim.slot_duration)
@@ -185,6 +211,8 @@ def design(args) -> dict:
         raise UsageError(
             f"--max-slots {max_slots} is more than the manifest's max_slots {manifest.simulation.max_slots}"
         )
+    if args.min_slots > max_slots:
+        raise UsageError(f"--min-slots {args.min_slots} is more than --max-slots {max_slots}")
     torch.manual_seed(args.seed)
     problem = DesignProblem.build(
         manifest, scenario, args.realisations, args.seed, args.smoothing, args.distance
@@ -192,12 +220,12 @@ def design(args) -> dict:
     generator = torch.Generator().manual_seed(args.seed)
     candidates, rows = [], []
     start_time = time.perf_counter()
-    total = max_slots * args.starts * args.iterations
+    total = (max_slots - args.min_slots + 1) * args.starts * args.iterations
     width = ActionLayout.of(manifest).size
     with tqdm(total=total, unit="step", disable=args.no_progress, desc="design") as bar:
         scorer = DeployerCore(manifest, scenario, args.eval_envs, seed=args.seed + 1)
         best = -np.inf
-        for slots in range(1, max_slots + 1):
+        for slots in range(args.min_slots, max_slots + 1):
             for start in range(args.starts):
                 actions, first, last = optimise(
                     problem, slots, args.iterations, args.lr, generator, bar, args.budget_s
@@ -265,7 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario", default="speed", help="scenario: reward weights and classifier (default speed)"
     )
     parser.add_argument(
-        "--max-slots", type=positive_int, default=2, help="design sequences of 1..K slots (default 2)"
+        "--min-slots", type=positive_int, default=1, help="the fewest slots designed (default 1)"
+    )
+    parser.add_argument(
+        "--max-slots",
+        type=positive_int,
+        default=2,
+        help="design sequences of --min-slots..K slots (default 2)",
     )
     parser.add_argument(
         "--budget-s", type=positive_float, default=None,
@@ -284,9 +318,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="noisy spacecraft per configuration in the objective (default 6)",
     )  # fmt: skip
     parser.add_argument(
-        "--distance", choices=("softdtw", "euclidean"), default="softdtw",
+        "--distance", choices=("softdtw", "euclidean", "likelihood"), default="softdtw",
         help="distance between responses in the objective: the soft-DTW divergence the classifier "
-        "uses (default), or the time-aligned squared distance that a likelihood on the rates weighs",
+        "uses (default), the time-aligned squared distance over the noisy realisations' spread, or "
+        "the chi-square distance of the multiple-model likelihood (noise-free responses, the "
+        "actuator errors and gyro noise in the covariance; --realisations then unused)",
     )  # fmt: skip
     parser.add_argument(
         "--smoothing", type=positive_float, default=0.005,

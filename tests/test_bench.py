@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from eval.bench.throughput import main
 
 
@@ -27,3 +29,20 @@ def test_bench_update_times_each_manifest(capsys):
     assert row["manifest"] == "deployer" and row["frames_per_update"] == 64 and len(row["update_s"]) == 1
     assert row["collectors"] == 1
     assert row["frames_per_s"] > 0 and 0.0 <= row["final_f1"] <= 1.0
+
+
+def test_bench_design_times_the_design_against_the_run(tmp_path, capsys):
+    from agents.train import main as train
+
+    run = tmp_path / "run"
+    tiny = ["--num-envs", "2", "--n-steps", "4", "--batch-size", "4", "--total-frames", "8", "--no-progress"]
+    assert train([*tiny, "--out", str(run)]) == 0
+    capsys.readouterr()
+    design = "--max-slots 1 --starts 1 --iterations 2 --realisations 2 --eval-envs 2"
+    assert main(["design", "--ppo-run", str(run), "--design-args", design, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["manifest"] == "deployer" and result["scenario"] == "speed" and result["best_update"] == 1
+    assert result["design_s"] > 0 and result["update_s"] > 0
+    assert result["ratio"] == pytest.approx(result["design_s"] / (result["update_s"] * result["best_update"]))
+    assert main(["design", "--ppo-run", str(tmp_path / "nothing")]) == 2
+    assert "not a finished training run" in capsys.readouterr().err

@@ -11,10 +11,10 @@ from vecsim.manifest import load_manifest
 from vecsim.scenario import load_scenario
 
 
-@pytest.mark.parametrize("distance", ["softdtw", "euclidean"])
+@pytest.mark.parametrize("distance", ["softdtw", "euclidean", "likelihood"])
 def test_gradients_match_central_differences_through_every_actuator(distance):
     """Double precision, one slot: d J / d u of a thruster duty (between PWM kinks), a wheel
-    voltage and a rod dipole equal central differences, with either distance."""
+    voltage and a rod dipole equal central differences, with every distance."""
     manifest = load_manifest("deployer")
     problem = DesignProblem.build(
         manifest, load_scenario("speed"), 2, seed=0, smoothing=0.005, distance=distance
@@ -70,6 +70,8 @@ def test_a_small_design_identifies_and_its_files_round_trip(tmp_path, capsys):
 def test_bad_arguments_are_refused(tmp_path, capsys):
     assert main(["--max-slots", "20", "--out", str(tmp_path / "x")]) == 2
     assert "--max-slots 20 is more than the manifest's max_slots 10" in capsys.readouterr().err
+    assert main(["--min-slots", "3", "--max-slots", "2", "--out", str(tmp_path / "x")]) == 2
+    assert "--min-slots 3 is more than --max-slots 2" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--starts", "0", "--out", str(tmp_path / "x")])
     assert "argument --starts:" in capsys.readouterr().err

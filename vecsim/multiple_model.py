@@ -57,9 +57,15 @@ def perturbations(manifest: Manifest) -> list[tuple[str, int, float]]:
     return out + [("omega0", i, start) for i in range(3) if start > 0]
 
 
-def simulated_responses(manifest: Manifest, sequence: Sequence, configurations, omega0: torch.Tensor):
+def simulated_responses(
+    manifest: Manifest, actions: torch.Tensor, durations, configurations, omega0: torch.Tensor,
+    min_on_smoothing: float = 0.0,
+):  # fmt: skip
     """Body rates (R, C, 1 + P, T, 3) rad/s relative to the first sample: for each of R initial rates
-    omega0 (R, 3) and C configurations, the nominal response, then one per ``perturbations``."""
+    omega0 (R, 3) and C configurations, the nominal response to ``actions`` (S, A) over slots of
+    ``durations`` (S,) s, then one per ``perturbations``; and the usage of the same spacecraft
+    (``vecsim.rollout.run_sequence``). Differentiable in ``actions``; ``min_on_smoothing`` > 0
+    takes the thrusters' minimum on-time through its smooth surrogate (``agents.design``)."""
     moves = perturbations(manifest)
     R, C, V = len(omega0), len(configurations), 1 + len(moves)
     shape = (R, C, V)
@@ -73,14 +79,45 @@ def simulated_responses(manifest: Manifest, sequence: Sequence, configurations, 
     realisation = dataclasses.replace(nominal, **fields)
     inertia = torch.as_tensor(np.stack([c.massprops.inertia for c in configurations]))[None, :, None]
     com = torch.as_tensor(np.stack([c.massprops.com for c in configurations]))[None, :, None]
-    plant = Plant.build(manifest, inertia.expand(shape + (3, 3)), realisation, com=com.expand(shape + (3,)))
+    plant = dataclasses.replace(
+        Plant.build(manifest, inertia.expand(shape + (3, 3)), realisation, com=com.expand(shape + (3,))),
+        min_on_smoothing=min_on_smoothing,
+    )
     state = initial_state(plant, realisation.omega0)
-    actions = torch.as_tensor(sequence.actions, dtype=torch.float64)
-    with torch.no_grad():
-        _, _, samples, _ = run_sequence(
-            plant, state, actions, sequence.durations, gyro_period_steps(manifest)
-        )
-    return samples.omega - samples.omega[..., :1, :]
+    actions = torch.as_tensor(actions, dtype=torch.float64)
+    _, _, samples, usage = run_sequence(plant, state, actions, durations, gyro_period_steps(manifest))
+    return samples.omega - samples.omega[..., :1, :], usage
+
+
+def residual_model(manifest: Manifest, responses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, float]:
+    """From ``simulated_responses``' rates (..., 1 + P, T, 3): the nominal response over samples
+    1..T-1 (..., L), L = 3 (T - 1), and the factor D (..., L, P') of its error covariance: a
+    measured response r ~ N(nominal, sigma^2 I + D D^T) to first order, sigma^2 the third value."""
+    responses = responses[..., 1:, :]
+    nominal = responses[..., 0, :, :].flatten(-2)
+    D = (responses[..., 1:, :, :] - responses[..., :1, :, :]).flatten(-2).transpose(-1, -2)
+    sigma, bias = manifest.gyro.noise_sigma, manifest.gyro.bias_sigma
+    dims = nominal.shape[-1]
+    if sigma > 0:
+        # the first sample's noise n0 enters every relative sample twice, as -n0 and through the
+        # initial rate the simulation starts from (the omega0 columns, moved by sigma): one column
+        # per axis holds both; the bias moves the initial rate only, in columns of its own
+        first = torch.eye(3, dtype=torch.float64).repeat(dims // 3, 1) * sigma
+        start = D[..., -3:]
+        D = torch.cat([D[..., :-3], start + first, start * (bias / sigma)], -1)
+    return nominal, D, max(sigma, 1e-12) ** 2  # a perfect gyro: the error sources alone
+
+
+def whitened(residual: torch.Tensor, D: torch.Tensor, noise: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """r^T C^-1 r and log det C of residuals (..., L) under C = noise I + D D^T (D (..., L, P)), by
+    the Woodbury identity: P x P solves only."""
+    small = torch.eye(D.shape[-1], dtype=torch.float64) + D.transpose(-1, -2) @ D / noise  # (..., P, P)
+    projected = D.transpose(-1, -2) @ residual[..., None]  # (..., P, 1)
+    quad = (residual**2).sum(-1) / noise - (projected * torch.linalg.solve(small, projected)).sum(
+        (-1, -2)
+    ) / noise**2
+    logdet = residual.shape[-1] * math.log(noise) + torch.linalg.slogdet(small)[1]
+    return quad, logdet
 
 
 def classify_by_likelihood(
@@ -99,32 +136,19 @@ def classify_by_likelihood(
             f"telemetry must start at t = 0 and be sampled every {period:g} s (the manifest's gyro)"
         )
     rates = torch.as_tensor(rates, dtype=torch.float64)
-    responses = simulated_responses(manifest, sequence, configurations, rates[:, 0])  # (R, C, V, T', 3)
+    with torch.no_grad():
+        responses, _ = simulated_responses(
+            manifest, sequence.actions, sequence.durations, configurations, rates[:, 0]
+        )  # (R, C, V, T', 3)
     if responses.shape[-2] != rates.shape[-2]:
         raise ValueError(
             f"the sequence gives {responses.shape[-2]} gyro samples at {manifest.gyro.rate_hz:g} Hz, the "
             f"telemetry {rates.shape[-2]}: not the telemetry of this sequence"
         )
-    measured = (rates - rates[:, :1])[:, None, 1:]  # (R, 1, T - 1, 3): sample 0 is relative to itself
-    responses = responses[..., 1:, :]
-    sigma, bias = manifest.gyro.noise_sigma, manifest.gyro.bias_sigma
-    residual = (measured - responses[:, :, 0]).flatten(-2)  # (R, C, 3 (T - 1))
-    D = (responses[:, :, 1:] - responses[:, :, :1]).flatten(-2).transpose(-1, -2)  # (R, C, 3 (T - 1), P)
-    dims = residual.shape[-1]
-    if sigma > 0:
-        # the first sample's noise n0 enters every relative sample twice, as -n0 and through the
-        # initial rate the simulation starts from (the omega0 columns, moved by sigma): one column
-        # per axis holds both; the bias moves the initial rate only, in columns of its own
-        first = torch.eye(3, dtype=torch.float64).repeat(dims // 3, 1) * sigma
-        start = D[..., -3:]
-        D = torch.cat([D[..., :-3], start + first, start * (bias / sigma)], -1)
-    noise = max(sigma, 1e-12) ** 2  # a perfect gyro: the error sources alone
-    small = torch.eye(D.shape[-1], dtype=torch.float64) + D.transpose(-1, -2) @ D / noise  # (R, C, P, P)
-    projected = D.transpose(-1, -2) @ residual[..., None]  # (R, C, P, 1)
-    quad = (residual**2).sum(-1) / noise - (projected * torch.linalg.solve(small, projected)).sum(
-        (-1, -2)
-    ) / noise**2
-    logdet = dims * math.log(noise) + torch.linalg.slogdet(small)[1]
+    measured = (rates - rates[:, :1])[:, None, 1:].flatten(-2)  # (R, 1, L): sample 0 is relative to itself
+    nominal, D, noise = residual_model(manifest, responses)  # (R, C, L), (R, C, L, P)
+    dims = nominal.shape[-1]
+    quad, logdet = whitened(measured - nominal, D, noise)
     loglik = -0.5 * (quad + logdet + dims * math.log(2 * math.pi))  # (R, C)
     threshold = float(chi2.ppf(1.0 - alpha, dims))
     results = []

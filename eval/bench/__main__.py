@@ -1,4 +1,4 @@
-"""``python -m eval.bench {sim,env,train}``: see ``eval.bench.throughput``."""
+"""``python -m eval.bench {sim,env,train,update,design}``: see ``eval.bench.throughput``."""
 
 import sys
 

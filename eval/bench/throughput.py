@@ -6,6 +6,7 @@
     python -m eval.bench train [--json] [--budget-s 600] [--n-steps 20]
     python -m eval.bench update [--json] [--manifests deployer,deployer6] [--collectors 1,2]
                                 [--updates 1] [--threads 1]
+    python -m eval.bench design --ppo-run RUN [--json] [--design-args "..."] [--threads 1]
 
 ``sim``: simulated spacecraft-seconds per wall-second of the torch simulator at several batch sizes
 (the eager step and, on the CPU, the fused one),
@@ -31,6 +32,13 @@ it includes building the environments, starting the workers and compiling the fu
 trainer's evaluation after the update is that of 8 environments without the policy's draws
 (``eval_envs=8, eval_draws=0``, as docs/BENCHMARKS.md measured it); the default (7 sequences on 32
 environments) adds at most 6 s an update on ``deployer`` (0.82 s a 10-slot sequence).
+
+``design``: the wall time of ``python -m agents.design`` (its flags in ``--design-args``) on a
+training run's manifest and scenario, against the time PPO took to that run's best sequence: one
+update of ``agents.train`` at the run's steps per environment (2048 at Table 1; one process, as
+``update`` measures it) timed in the same run,
+times the updates the run took to its best (``best_update`` of its ``summary.json``). Both on
+``--threads`` torch threads; the design's best return is on its own scoring environments.
 
 ``train``: training frames per second, and the wall time until the deterministic policy's sequence
 first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environments, open loop),
@@ -471,6 +479,58 @@ def bench_update(args) -> dict:
     return {"benchmark": "update", "scenario": args.scenario, "torch_threads": args.threads, "rows": rows}
 
 
+def bench_design(args) -> dict:
+    """Wall time of ``agents.design`` and of one Table 1 update on ``args.ppo_run``'s manifest and
+    scenario, and PPO's time to the run's best: that update's time x its best update."""
+    import shlex
+    import tempfile
+    from pathlib import Path
+
+    from agents.design import build_parser as design_parser
+    from agents.design import design
+
+    run = Path(args.ppo_run)
+    try:
+        config = json.loads((run / "config.json").read_text())
+        best_update = json.loads((run / "summary.json").read_text())["best_update"]
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"--ppo-run {run}: not a finished training run ({err})") from None
+    flags = shlex.split(args.design_args)
+    with tempfile.TemporaryDirectory() as out:
+        parsed = design_parser().parse_args(
+            [*flags, "--manifest", config["manifest"], "--scenario", config["scenario"], "--out", out,
+             "--no-progress"]
+        )  # fmt: skip
+        start = time.perf_counter()
+        designed = design(parsed)
+        design_s = time.perf_counter() - start
+    update = bench_update(argparse.Namespace(
+        manifests=[config["manifest"]], backends=["local"], collectors=[1], updates=1,
+        n_steps=config["ppo"]["n_steps"], scenario=config["scenario"], seed=config["seed"],
+        threads=args.threads, port=10003,
+    ))["rows"][0]  # fmt: skip
+    ppo_s = update["mean_update_s"] * best_update
+    return {"benchmark": "design", "run": str(run), "manifest": update["manifest"],
+            "scenario": Path(config["scenario"]).stem, "design_args": args.design_args,
+            "torch_threads": args.threads, "design_s": design_s,
+            "design_best_eval_return": designed["best_eval_return"], "update_s": update["mean_update_s"],
+            "best_update": best_update, "ppo_s": ppo_s, "ratio": design_s / ppo_s}  # fmt: skip
+
+
+def print_design(result: dict) -> None:
+    print(
+        f"design benchmark: agents.design {result['design_args'] or '(defaults)'} against PPO's time to "
+        f"the best of {result['run']}, torch threads {result['torch_threads']}"
+    )
+    print(f"{'manifest':<12} {'scenario':<9} {'design s':>9} {'update s':>9} {'best update':>12} "
+          f"{'PPO s':>7} {'design/PPO':>11}")  # fmt: skip
+    print(
+        f"{result['manifest']:<12} {result['scenario']:<9} {result['design_s']:>9.0f} "
+        f"{result['update_s']:>9.0f} {result['best_update']:>12} {result['ppo_s']:>7.0f} "
+        f"{result['ratio']:>11.3f}"
+    )
+
+
 def transfer_bytes(config) -> dict:
     """What the distributed backend sends per update for ``config``: every worker's rollout (the
     tensors of its TensorDict, E / N environments x n_steps) to the trainer, and the policy's
@@ -585,6 +645,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="torch threads of each process (agents.train --threads; default 1)",
     )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p = sub.add_parser("design", help="agents.design's wall time against PPO's time to a run's best")
+    p.add_argument(
+        "--ppo-run", required=True, help="finished training run: its manifest, scenario, best update"
+    )
+    p.add_argument(
+        "--design-args", default="", help="flags of agents.design, quoted as one (default: its defaults)"
+    )
+    p.add_argument(
+        "--threads", type=positive_int, default=1,
+        help="torch threads of the design and of the update (agents.train --threads; default 1)",
+    )  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("train", help="time to an F1 = 1 sequence: ours against SB3 on the reference env")
     p.add_argument(
         "--budget-s", type=positive_float, default=600.0, help="training seconds per stack (default 600)"
@@ -622,7 +694,8 @@ def main(argv=None) -> int:
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
     torch.set_num_threads(args.threads)
     run, show = {"sim": (sim, print_sim), "env": (env, print_env), "train": (bench_train, print_train),
-                 "update": (bench_update, print_update)}[args.benchmark]  # fmt: skip
+                 "update": (bench_update, print_update),
+                 "design": (bench_design, print_design)}[args.benchmark]  # fmt: skip
     try:
         result = run(args)
     except (ManifestError, ScenarioError, ValueError) as err:

@@ -1,12 +1,14 @@
 """Designing the actuation sequence by gradient, through the differentiable simulator.
 
     python -m agents.design --manifest deployer --scenario speed [--min-slots 1] [--max-slots 2]
-        [--budget-s T] [--starts 3] [--iterations 40] [--realisations 6] [--seed 0] --out runs/design
+        [--budget-s T] [--init FILE] [--starts 3] [--iterations 40] [--realisations 6] [--seed 0]
+        --out runs/design
 
 The policy PPO learns sees only the slot index, so what it learns is an open-loop sequence. This
 command optimises that sequence directly, as classical optimal input design does. For each slot
-count K = ``--min-slots``..``--max-slots`` and each of ``--starts`` random starts, the actions (K, A) are kept
-within their bounds by ``a = low + (high - low) sigmoid(u)`` (with ``--budget-s``, the thruster
+count K = ``--min-slots``..``--max-slots`` and each of ``--starts`` random starts (the first from
+the sequence of ``--init`` where one is given, cut or padded with empty slots), the actions (K, A)
+are kept within their bounds by ``a = low + (high - low) sigmoid(u)`` (with ``--budget-s``, the thruster
 duties then scaled down together where they would fire more than T s at full output over the
 sequence, summed over all thrusters: ``within_budget``) and ``u`` is raised by Adam on
 
@@ -65,7 +67,7 @@ from vecsim.multiple_model import residual_model, simulated_responses, whitened
 from vecsim.noise import draw_realisation, measure_rates
 from vecsim.rollout import gyro_period_steps, run_sequence
 from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
-from vecsim.sequence import sequence_to_json
+from vecsim.sequence import load_sequence, sequence_to_json
 from vecsim.softdtw import cdist_soft_dtw_normalized
 
 COLUMNS = ["slots", "start", "objective_first", "objective_last", "eval_return", "eval_f1", "eval_slots",
@@ -179,12 +181,26 @@ def within_budget(actions: torch.Tensor, manifest: Manifest, budget_s: float | N
     return scaled
 
 
+def unbounded(
+    actions: torch.Tensor, low: torch.Tensor, high: torch.Tensor, margin: float = 1e-3
+) -> torch.Tensor:
+    """The ``u`` of ``bounded`` for ``actions`` (K, A), kept ``margin`` of the range inside the bounds
+    (at a bound the sigmoid's slope is zero)."""
+    return torch.logit(((actions - low) / (high - low)).clamp(margin, 1 - margin))
+
+
 def optimise(
-    problem: DesignProblem, slots: int, iterations: int, lr: float, generator, bar=None, budget_s=None
-):
-    """Adam on J from a random start; returns (actions (K, A), J at the start, J at the end)."""
+    problem: DesignProblem, slots: int, iterations: int, lr: float, generator, bar=None, budget_s=None,
+    start: torch.Tensor | None = None,
+):  # fmt: skip
+    """Adam on J from a random start, or from the actions ``start`` (K, A); returns (actions (K, A),
+    J at the start, J at the end)."""
     low, high = ActionLayout.of(problem.manifest).bounds()
-    u = torch.randn(slots, low.numel(), generator=generator, dtype=torch.float64).requires_grad_()
+    if start is None:
+        u = torch.randn(slots, low.numel(), generator=generator, dtype=torch.float64)
+    else:
+        u = unbounded(start, low, high)
+    u = u.requires_grad_()
     optimiser = torch.optim.Adam([u], lr=lr)
     first = last = None
     feasible = lambda u: within_budget(bounded(u, low, high), problem.manifest, budget_s)  # noqa: E731
@@ -213,6 +229,7 @@ def design(args) -> dict:
         )
     if args.min_slots > max_slots:
         raise UsageError(f"--min-slots {args.min_slots} is more than --max-slots {max_slots}")
+    init = None if args.init is None else initial_actions(args.init, manifest)
     torch.manual_seed(args.seed)
     problem = DesignProblem.build(
         manifest, scenario, args.realisations, args.seed, args.smoothing, args.distance
@@ -227,8 +244,12 @@ def design(args) -> dict:
         best = -np.inf
         for slots in range(args.min_slots, max_slots + 1):
             for start in range(args.starts):
+                begin = None  # a random start; the first from --init, cut or padded with empty slots
+                if init is not None and start == 0:
+                    begin = torch.zeros(slots, width, dtype=torch.float64)
+                    begin[: len(init)] = init[:slots]
                 actions, first, last = optimise(
-                    problem, slots, args.iterations, args.lr, generator, bar, args.budget_s
+                    problem, slots, args.iterations, args.lr, generator, bar, args.budget_s, begin
                 )
                 padded = torch.zeros(manifest.simulation.max_slots, width, dtype=torch.float64)
                 padded[:slots] = actions
@@ -252,6 +273,19 @@ def design(args) -> dict:
                "wall_s": wall}  # fmt: skip
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def initial_actions(path, manifest: Manifest) -> torch.Tensor:
+    """The actions (S, A) of the sequence file ``path`` (``--init``), whose slots must last the
+    manifest's slot each, as the designed ones do."""
+    sequence = load_sequence(path, manifest)
+    slot = manifest.simulation.slot_duration
+    for k, duration in enumerate(sequence.durations):
+        if abs(duration - slot) > 1e-9 * slot:
+            raise UsageError(
+                f"--init {path}: slot {k} lasts {duration:g} s; the designed slots last {slot:g} s"
+            )
+    return torch.as_tensor(sequence.actions, dtype=torch.float64)
 
 
 def write_outputs(args, manifest, scenario, sequence, classifier, rows) -> None:
@@ -309,6 +343,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--starts", type=positive_int, default=3, help="random starts per slot count (default 3)"
     )
+    parser.add_argument(
+        "--init", default=None,
+        help="sequence JSON the first start of every slot count begins from (cut to the slot count, or "
+        "padded with empty slots; default: every start random)",
+    )  # fmt: skip
     parser.add_argument(
         "--iterations", type=positive_int, default=40, help="Adam steps per start (default 40)"
     )

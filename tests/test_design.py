@@ -105,3 +105,24 @@ def test_the_budget_holds_in_the_simulated_on_time():
     sequence = Sequence(actions=scaled.numpy(), durations=[slot] * 3)
     out = simulate(manifest, 0, sequence, realisations=2, seed=0)
     assert float(out["thruster_on_time"].sum(-1).max()) <= 0.25 * full + 1e-9
+
+
+def test_a_start_from_a_given_sequence_begins_at_its_objective(tmp_path, capsys):
+    """``optimise`` from given actions starts at their objective (within the margin kept from the
+    bounds); ``--init`` refuses a sequence whose slots are not the manifest's."""
+    from agents.design import optimise
+
+    manifest = load_manifest("deployer")
+    problem = DesignProblem.build(manifest, load_scenario("speed"), 2, seed=0, smoothing=0.005)
+    layout = ActionLayout.of(manifest)
+    start = torch.zeros(1, layout.size, dtype=torch.float64)
+    start[0, 1] = 1.0  # the +pitch thruster at full duty, everything else off
+    with torch.no_grad():
+        expected = problem.objective(start).item()
+    _, first, _ = optimise(problem, 1, 1, 0.2, torch.Generator().manual_seed(0), start=start)
+    assert first == pytest.approx(expected, rel=1e-2)
+    bad = tmp_path / "long.json"
+    slot = {"duration": 7.5, "thrusters": [0.0] * 6, "wheels": [0.0] * 4, "magnetorquers": [0.0] * 3}
+    bad.write_text(json.dumps([slot]))
+    assert main(["--init", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "slot 0 lasts 7.5 s; the designed slots last 5 s" in capsys.readouterr().err

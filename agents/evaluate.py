@@ -27,7 +27,7 @@ def policy_actions(actor_net, core: DeployerCore) -> torch.Tensor:
     with torch.no_grad():
         slots = torch.arange(core.max_slots, dtype=torch.float32)[:, None]
         loc = actor_net(slots)[0].double()
-    return torch.maximum(torch.minimum(loc, high), low)
+    return loc.clamp(low, high)
 
 
 def best_step_reward(core: DeployerCore) -> float | None:
@@ -117,10 +117,7 @@ def rollout_episodes(batch, low: torch.Tensor, high: torch.Tensor, count: int) -
     whole = [i for i in range(len(env)) if start[i] >= 0]
     chosen = sorted(whole, key=lambda i: (-returns[i], i))[:count]
     actions = batch["action"]
-    return [
-        torch.maximum(torch.minimum(actions[env[i], start[i] : end[i] + 1].double(), high), low)
-        for i in chosen
-    ]
+    return [actions[env[i], start[i] : end[i] + 1].double().clamp(low, high) for i in chosen]
 
 
 def policy_draws(actor_net, core: DeployerCore, count: int, seed: int) -> list[torch.Tensor]:
@@ -133,7 +130,7 @@ def policy_draws(actor_net, core: DeployerCore, count: int, seed: int) -> list[t
         loc, scale = actor_net(torch.arange(core.max_slots, dtype=torch.float32)[:, None])
         noise = torch.randn((count, *loc.shape), generator=generator, dtype=loc.dtype)
         draws = (loc + scale * noise).double()
-    return list(torch.maximum(torch.minimum(draws, high), low))
+    return list(draws.clamp(low, high))
 
 
 def candidate_sequences(

@@ -328,7 +328,7 @@ class DeployerCore:
         slot; no clustering. Returns the true rates at the gyro samples (E, C, R, n, 3), thruster
         on-time (E, C, R, N) s and wheel energy (E, C, R, M) J."""
         action = torch.as_tensor(action, dtype=torch.float64, device=self.device).detach()
-        action = torch.maximum(torch.minimum(action, self.high), self.low)
+        action = action.clamp(self.low, self.high)
         self.state, omega, on_time, energy = self.simulator.run_slot(
             self.plant, self.state, action, self.slot_steps, self.gyro_every
         )

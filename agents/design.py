@@ -87,9 +87,8 @@ class DesignProblem:
     noise_seed: int
     smoothing: float
     configurations: tuple = ()  # the C candidate configurations (``Manifest.configuration``)
-    distance: str = (
-        "softdtw"  # between responses: "softdtw", "euclidean" (time-aligned, squared), "likelihood"
-    )
+    # between responses: "softdtw", "euclidean" (time-aligned, squared) or "likelihood" (chi-square)
+    distance: str = "softdtw"
 
     @classmethod
     def build(

@@ -184,7 +184,7 @@ def unbounded(
     actions: torch.Tensor, low: torch.Tensor, high: torch.Tensor, margin: float = 1e-3
 ) -> torch.Tensor:
     """The ``u`` of ``bounded`` for ``actions`` (K, A), kept ``margin`` of the range inside the bounds
-    (at a bound the sigmoid's slope is zero)."""
+    (at a bound the sigmoid's slope is zero): an --init thruster that is off starts at duty 0.001."""
     return torch.logit(((actions - low) / (high - low)).clamp(margin, 1 - margin))
 
 
@@ -195,9 +195,8 @@ def optimise(
     """Adam on J from a random start, or from the actions ``start`` (K, A); returns (actions (K, A),
     J at the start, J at the end)."""
     low, high = ActionLayout.of(problem.manifest).bounds()
-    if start is None:
-        u = torch.randn(slots, low.numel(), generator=generator, dtype=torch.float64)
-    else:
+    u = torch.randn(slots, low.numel(), generator=generator, dtype=torch.float64)  # drawn either way:
+    if start is not None:  # the other starts are those of a run without --init
         u = unbounded(start, low, high)
     u = u.requires_grad_()
     optimiser = torch.optim.Adam([u], lr=lr)
@@ -340,7 +339,10 @@ def build_parser() -> argparse.ArgumentParser:
         "thrusters (default: none; the scenario's a1 still charges every second)",
     )  # fmt: skip
     parser.add_argument(
-        "--starts", type=positive_int, default=3, help="random starts per slot count (default 3)"
+        "--starts",
+        type=positive_int,
+        default=3,
+        help="starts per slot count, random but for --init's (default 3)",
     )
     parser.add_argument(
         "--init", default=None,

@@ -35,8 +35,8 @@ def test_bench_design_times_the_design_against_the_run(tmp_path, capsys):
     from agents.train import main as train
 
     run = tmp_path / "run"
-    tiny = ["--num-envs", "2", "--n-steps", "4", "--batch-size", "4", "--total-frames", "8", "--no-progress"]
-    assert train([*tiny, "--out", str(run)]) == 0
+    tiny = ["--num-envs", "16", "--n-steps", "4", "--batch-size", "8", "--total-frames", "64"]
+    assert train([*tiny, "--no-progress", "--out", str(run)]) == 0
     capsys.readouterr()
     design = "--max-slots 1 --starts 1 --iterations 2 --realisations 2 --eval-envs 2"
     assert main(["design", "--ppo-run", str(run), "--design-args", design, "--json"]) == 0
@@ -46,3 +46,7 @@ def test_bench_design_times_the_design_against_the_run(tmp_path, capsys):
     assert result["ratio"] == pytest.approx(result["design_s"] / (result["update_s"] * result["best_update"]))
     assert main(["design", "--ppo-run", str(tmp_path / "nothing")]) == 2
     assert "not a finished training run" in capsys.readouterr().err
+    assert main(["design", "--ppo-run", str(run), "--design-args", "--out elsewhere"]) == 2
+    assert "--out is set by the benchmark" in capsys.readouterr().err
+    assert main(["design", "--ppo-run", str(run), "--design-args", "--starts 0"]) == 2
+    assert "not flags of agents.design" in capsys.readouterr().err

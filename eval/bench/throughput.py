@@ -37,8 +37,12 @@ environments) adds at most 6 s an update on ``deployer`` (0.82 s a 10-slot seque
 training run's manifest and scenario, against the time PPO took to that run's best sequence: one
 update of ``agents.train`` at the run's steps per environment (2048 at Table 1; one process, as
 ``update`` measures it) timed in the same run,
-times the updates the run took to its best (``best_update`` of its ``summary.json``). Both on
-``--threads`` torch threads; the design's best return is on its own scoring environments.
+times the updates the run took to its best (``best_update`` of its ``summary.json``). The update is
+timed from the start of the run, as ``update`` times a first update (so it includes starting the
+trainer), with its evaluation on 8 environments without draws (the Table 1 runs evaluated 7
+candidates on 32: at most 6 s an update more). Both on ``--threads`` torch threads; the design's
+time is the whole command's (the optimisation, the choice of the sequence, its classifier and
+figures), its best return on its own scoring environments.
 
 ``train``: training frames per second, and the wall time until the deterministic policy's sequence
 first identifies every configuration (mean F1 = 1 on 8 fresh evaluation environments, open loop),
@@ -493,21 +497,33 @@ def bench_design(args) -> dict:
     try:
         config = json.loads((run / "config.json").read_text())
         best_update = json.loads((run / "summary.json").read_text())["best_update"]
-    except (OSError, ValueError, KeyError) as err:
-        raise ValueError(f"--ppo-run {run}: not a finished training run ({err})") from None
+        manifest, scenario, seed = config["manifest"], config["scenario"], config["seed"]
+        n_steps, num_envs = config["ppo"]["n_steps"], config["num_envs"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"--ppo-run {run}: not a finished training run ({err!r})") from None
+    if num_envs != 16:
+        raise ValueError(
+            f"--ppo-run {run}: trained {num_envs} environments; the timed update has Table 1's 16"
+        )
     flags = shlex.split(args.design_args)
+    reserved = sorted(
+        {"--manifest", "--scenario", "--out", "-h", "--help"} & {f.split("=")[0] for f in flags}
+    )
+    if reserved:
+        raise ValueError(f"--design-args: {', '.join(reserved)} is set by the benchmark (the run's own)")
     with tempfile.TemporaryDirectory() as out:
-        parsed = design_parser().parse_args(
-            [*flags, "--manifest", config["manifest"], "--scenario", config["scenario"], "--out", out,
-             "--no-progress"]
-        )  # fmt: skip
+        try:
+            parsed = design_parser().parse_args(
+                [*flags, "--manifest", manifest, "--scenario", scenario, "--out", out, "--no-progress"]
+            )
+        except SystemExit:  # argparse has printed what it refused
+            raise ValueError(f"--design-args {args.design_args!r}: not flags of agents.design") from None
         start = time.perf_counter()
         designed = design(parsed)
         design_s = time.perf_counter() - start
     update = bench_update(argparse.Namespace(
-        manifests=[config["manifest"]], backends=["local"], collectors=[1], updates=1,
-        n_steps=config["ppo"]["n_steps"], scenario=config["scenario"], seed=config["seed"],
-        threads=args.threads, port=10003,
+        manifests=[manifest], backends=["local"], collectors=[1], updates=1, n_steps=n_steps,
+        scenario=scenario, seed=seed, threads=args.threads, port=10003,
     ))["rows"][0]  # fmt: skip
     ppo_s = update["mean_update_s"] * best_update
     return {"benchmark": "design", "run": str(run), "manifest": update["manifest"],

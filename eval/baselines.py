@@ -129,14 +129,15 @@ def run_baselines(args, manifest, scenario, runs: dict | None = None) -> list[di
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"{'method':<20} {'search':>8} {'return':>16} {'F1':>6} {'slots':>6} {'thruster s':>11} "
+    width = max(20, *(len(r["method"]) for r in rows))  # run names can be long
+    print(f"{'method':<{width}} {'search':>8} {'return':>16} {'F1':>6} {'slots':>6} {'thruster s':>11} "
           f"{'wheel J':>8} {'steps':>6}")  # fmt: skip
     for r in rows:
         own = "" if r["search_return"] is None else f"{r['search_return']:.3f}"
         score = f"{r['return']:.3f} +- {r['return_ci95']:.3f}"
         cost = f"{r['thruster_on_time_s']:>11.1f} {r['wheel_energy_j']:>8.0f}"
-        print(f"{r['method']:<20} {own:>8} {score:>16} {r['f1']:>6.3f} {r['slots']:>6.2f} {cost} ", end="")
-        print(f"{r['search_steps']:>6}")
+        print(f"{r['method']:<{width}} {own:>8} {score:>16} {r['f1']:>6.3f} {r['slots']:>6.2f} ", end="")
+        print(f"{cost} {r['search_steps']:>6}")
 
 
 def main(argv=None) -> int:

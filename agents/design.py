@@ -37,7 +37,7 @@ k-means F1 on fresh noise, ``agents.evaluate.evaluate_sequence`` on ``--eval-env
 the one of best Eq. 11 return is kept. ``--out`` gets the files of a training run that the other
 commands read: ``config.json``, ``best_sequence.json`` (cut where it identifies, as a run's),
 ``classifier.pt``, ``design.csv`` (one row per candidate), ``objective.png``, ``actuators.png``
-and ``summary.json``.
+and ``summary.json`` (the chosen sequence's scores, the wall time and the command's arguments).
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ import dataclasses
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -268,9 +269,14 @@ def design(args) -> dict:
     summary = {"candidates": len(rows), "best": pick, "best_slots_designed": rows[pick]["slots"],
                "best_eval_return": rows[pick]["eval_return"], "slots": len(sequence), **score,
                "held_out_accuracy": classifier.calibration["held_out_accuracy"], "budget_s": args.budget_s,
-               "wall_s": wall}  # fmt: skip
+               "wall_s": wall, "arguments": arguments(args)}  # fmt: skip
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def arguments(args) -> dict:
+    """The command's flags as ``summary.json`` records them, so that a design can be repeated."""
+    return {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items() if k != "no_progress"}
 
 
 def initial_actions(path, manifest: Manifest) -> torch.Tensor:

@@ -54,6 +54,7 @@ def test_a_small_design_identifies_and_its_files_round_trip(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     # it identifies all 32 fresh environments (one of them after a second, empty slot of observation)
     assert summary["f1"] == 1.0 and summary["best_slots_designed"] == 1 and summary["slots"] <= 2
+    assert summary["arguments"]["max_slots"] == 1 and summary["arguments"]["out"] == str(out)
     manifest = load_manifest("deployer")
     slots = json.loads((out / "best_sequence.json").read_text())
     for slot in slots:  # within the bounds, exactly

@@ -151,6 +151,12 @@ def test_bad_input_is_named():
         soft_dtw(x, x, 1.0, backend="numba")
     with pytest.raises(ValueError, match=r"X and Y must have shapes \(\*P, n, T, d\)"):
         cdist_soft_dtw(torch.zeros(5, 3), None)
+    with pytest.raises(ValueError, match=r"X \(2, 5, 3\) and Y \(2, 5, 2\) must agree on the feature size"):
+        cdist_soft_dtw(x, torch.zeros(2, 5, 2))
+    with pytest.raises(ValueError, match="series must not be empty, got lengths 0 and 5"):
+        cdist_soft_dtw(torch.zeros(2, 0, 3), x)
+    with pytest.raises(ValueError, match="gamma must be a finite number > 0, got 0"):
+        cdist_soft_dtw(x, x, 0)
 
 
 @pytest.mark.parametrize("backend", ["torch", "kernel"])

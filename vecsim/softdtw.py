@@ -302,11 +302,21 @@ def cdist_soft_dtw(
             f"X and Y must have shapes (*P, n, T, d) with the same *P, got {tuple(X.shape)} "
             f"and {tuple(Y.shape)}"
         )
+    if X.shape[-1] != Y.shape[-1]:
+        raise ValueError(f"X {tuple(X.shape)} and Y {tuple(Y.shape)} must agree on the feature size")
+    if X.shape[-2] == 0 or Y.shape[-2] == 0:
+        raise ValueError(f"series must not be empty, got lengths {X.shape[-2]} and {Y.shape[-2]}")
+    gamma = check_gamma(gamma)
+    # Checked once here: the pairs below repeat every series n or m times.
+    check_series(X, "X")
+    if Y is not X:
+        check_series(Y, "Y")
+    backend = _resolve_backend(backend, X)
     lead, n, m = X.shape[:-3], X.shape[-3], Y.shape[-3]
     xs = X.unsqueeze(-3).expand(*lead, n, m, *X.shape[-2:]).reshape(-1, *X.shape[-2:])
     ys = Y.unsqueeze(-4).expand(*lead, n, m, *Y.shape[-2:]).reshape(-1, *Y.shape[-2:])
     values = [
-        soft_dtw(xs[k : k + chunk], ys[k : k + chunk], gamma, backend) for k in range(0, len(xs), chunk)
+        _SoftDTW.apply(xs[k : k + chunk], ys[k : k + chunk], gamma, backend) for k in range(0, len(xs), chunk)
     ]
     return torch.cat(values).reshape(*lead, n, m)
 

@@ -75,17 +75,23 @@ def check_series(x: torch.Tensor, name: str = "series") -> None:
         raise ValueError(f"{name} contain NaN or infinite values")
 
 
-def _check_pair(x: torch.Tensor, y: torch.Tensor, gamma: float) -> None:
+def _check_lengths_and_values(x: torch.Tensor, y: torch.Tensor, names: tuple[str, str]) -> None:
+    """Refuse empty series (T = 0, the second-last axis) and non-finite values in x or y."""
+    if x.shape[-2] == 0 or y.shape[-2] == 0:
+        raise ValueError(f"series must not be empty, got lengths {x.shape[-2]} and {y.shape[-2]}")
+    check_series(x, names[0])
+    if y is not x:
+        check_series(y, names[1])
+
+
+def _check_pair(x: torch.Tensor, y: torch.Tensor) -> None:
     if x.ndim != 3 or y.ndim != 3:
         raise ValueError(f"x and y must have shape (B, T, d), got {tuple(x.shape)} and {tuple(y.shape)}")
     if x.shape[0] != y.shape[0] or x.shape[2] != y.shape[2]:
         raise ValueError(
             f"x {tuple(x.shape)} and y {tuple(y.shape)} must agree on the batch and feature sizes"
         )
-    if x.shape[1] == 0 or y.shape[1] == 0:
-        raise ValueError(f"series must not be empty, got lengths {x.shape[1]} and {y.shape[1]}")
-    check_series(x, "x")
-    check_series(y, "y")
+    _check_lengths_and_values(x, y, ("x", "y"))
 
 
 def _rows(s: int, t1: int, t2: int) -> tuple[int, int]:
@@ -279,7 +285,7 @@ def soft_dtw(x: torch.Tensor, y: torch.Tensor, gamma: float = 1.0, backend: str 
     """
     x, y = torch.as_tensor(x), torch.as_tensor(y)
     gamma = check_gamma(gamma)
-    _check_pair(x, y, gamma)
+    _check_pair(x, y)
     return _SoftDTW.apply(x, y, gamma, _resolve_backend(backend, x))
 
 
@@ -304,13 +310,8 @@ def cdist_soft_dtw(
         )
     if X.shape[-1] != Y.shape[-1]:
         raise ValueError(f"X {tuple(X.shape)} and Y {tuple(Y.shape)} must agree on the feature size")
-    if X.shape[-2] == 0 or Y.shape[-2] == 0:
-        raise ValueError(f"series must not be empty, got lengths {X.shape[-2]} and {Y.shape[-2]}")
     gamma = check_gamma(gamma)
-    # Checked once here: the pairs below repeat every series n or m times.
-    check_series(X, "X")
-    if Y is not X:
-        check_series(Y, "Y")
+    _check_lengths_and_values(X, Y, ("X", "Y"))  # once here: the pairs below repeat each series n or m times
     backend = _resolve_backend(backend, X)
     lead, n, m = X.shape[:-3], X.shape[-3], Y.shape[-3]
     xs = X.unsqueeze(-3).expand(*lead, n, m, *X.shape[-2:]).reshape(-1, *X.shape[-2:])

@@ -5,10 +5,19 @@ robustness, baselines), steps the environments of both shipped manifests with fi
 returns what they wrote or printed: numbers as exact floats, files as text. Timings are left out;
 the benchmarks' JSON outputs are kept as their field names only.
 
-    python -m tests.golden --write     # record tests/data/golden.json from the current code
+The last bits of those numbers depend on the CPU: torch picks its vector kernels by instruction
+set, and the soft-DTW kernel is built for the machine it runs on (``-march=native``); a training
+carries a difference in the last bit into every later number. ``tests/data/golden.json`` therefore
+holds one record per machine kind (``machine_kind``).
 
-``tests/test_golden.py`` compares a fresh ``produce`` with the recorded file. When a change is
-meant to move numbers (a defect fixed), re-record and say in the commit which numbers moved.
+    python -m tests.golden --write         # record this machine's kind, and drop the others
+    python -m tests.golden --write --add   # record this machine's kind, and keep the others
+
+``tests/test_golden.py`` compares a fresh ``produce`` with the record of this machine's kind, and
+only where none is recorded, with the others to round-off. When a change is meant to move numbers
+(a defect fixed), re-record with ``--write`` and say in the commit which numbers moved: the other
+kinds' records are stale then, and their machines compare to round-off until they are recorded
+there with ``--add``.
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ import contextlib
 import csv
 import io
 import json
+import platform
 import sys
 from pathlib import Path
 
@@ -27,6 +37,17 @@ GOLDEN = Path(__file__).parent / "data" / "golden.json"
 SEQUENCE = Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json"
 TRAIN_FLAGS = ["--num-envs", "4", "--n-steps", "4", "--total-frames", "32", "--batch-size", "8",
                "--eval-envs", "2", "--seed", "0", "--no-progress"]  # fmt: skip
+
+
+def machine_kind() -> str:
+    """What the last bits of the numbers depend on: the CPU's architecture and the vector
+    instruction set that torch dispatches to (``x86_64-AVX2``, ``x86_64-AVX512``, ...)."""
+    return f"{platform.machine()}-{torch.backends.cpu.get_cpu_capability()}"
+
+
+def read_records() -> dict:
+    """The recorded outputs by machine kind ({} when there is no file)."""
+    return json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
 
 
 def _run(main, argv) -> str:
@@ -160,11 +181,13 @@ def produce(workdir: Path) -> dict:
 if __name__ == "__main__":
     import tempfile
 
-    if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: python -m tests.golden --write")
+    if sys.argv[1:] not in (["--write"], ["--write", "--add"]):
+        sys.exit("usage: python -m tests.golden --write [--add]")
     torch.set_num_threads(2)
     with tempfile.TemporaryDirectory() as tmp:
-        data = produce(Path(tmp))
+        data = json.loads(json.dumps(produce(Path(tmp))))  # the JSON round trip the test compares
+    records = read_records() if "--add" in sys.argv else {}
+    records[machine_kind()] = data
     GOLDEN.parent.mkdir(exist_ok=True)
-    GOLDEN.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    print(f"-> {GOLDEN}")
+    GOLDEN.write_text(json.dumps(records, indent=1, sort_keys=True) + "\n")
+    print(f"-> {GOLDEN}: {', '.join(sorted(records))}")

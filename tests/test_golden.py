@@ -1,27 +1,95 @@
-"""Every seed-fixed output of the commands equals the recorded one (``tests/golden.py``)."""
+"""Every seed-fixed output of the commands equals the recorded one (``tests/golden.py``).
+
+The records are per machine kind, as the last bits of the numbers depend on the CPU. A fresh
+output passes when it equals a record exactly. Where this machine's kind has no record, it passes
+when it equals one to round-off instead: every text, count and label the same, every other number
+within ``RTOL`` (relative) or ``ATOL`` (absolute, for the round-off errors that some outputs are).
+"""
 
 import json
+import math
+import re
 
 import pytest
 
-from tests.golden import GOLDEN, produce
+from tests.golden import machine_kind, produce, read_records
+
+RTOL, ATOL = 1e-4, 1e-9
+NUMBER = re.compile(r"(-?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?)")  # a number inside a text
 
 
-def _differences(new, old, path="") -> list[str]:
+def _close(new, old) -> bool:
+    if isinstance(new, bool) or isinstance(old, bool) or isinstance(new, int) and isinstance(old, int):
+        return new == old  # flags and counts
+    if math.isnan(new) or math.isnan(old):
+        return math.isnan(new) and math.isnan(old)
+    return math.isclose(new, old, rel_tol=RTOL, abs_tol=ATOL)
+
+
+def _same_text(new: str, old: str, tolerant: bool) -> bool:
+    if new == old or not tolerant:
+        return new == old
+    a, b = NUMBER.split(new), NUMBER.split(old)  # odd places hold the numbers
+    if len(a) != len(b):
+        return False
+    for k, (x, y) in enumerate(zip(a, b)):
+        is_float = k % 2 and ("." in x + y or "e" in (x + y).lower())
+        if x != y and not (is_float and _close(float(x), float(y))):
+            return False
+    return True
+
+
+def _differences(new, old, tolerant: bool = False, path="") -> list[str]:
+    """Where ``new`` differs from ``old``: exactly, or with ``tolerant`` beyond round-off."""
     if isinstance(old, dict) and isinstance(new, dict):
         out = [f"{path}.{k}: missing" for k in old.keys() - new.keys()]
         out += [f"{path}.{k}: new" for k in new.keys() - old.keys()]
         for k in old.keys() & new.keys():
-            out += _differences(new[k], old[k], f"{path}.{k}")
+            out += _differences(new[k], old[k], tolerant, f"{path}.{k}")
         return out
     if isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
-        return [d for k, (a, b) in enumerate(zip(new, old)) for d in _differences(a, b, f"{path}[{k}]")]
-    return [] if new == old else [f"{path}: {old!r} -> {new!r}"]
+        return [
+            d for k, (a, b) in enumerate(zip(new, old)) for d in _differences(a, b, tolerant, f"{path}[{k}]")
+        ]
+    if isinstance(old, str) and isinstance(new, str):
+        same = _same_text(new, old, tolerant)
+    elif tolerant and all(isinstance(v, (int, float)) for v in (new, old)):
+        same = _close(new, old)
+    else:
+        same = new == old
+    return [] if same else [f"{path}: {old!r} -> {new!r}"]
+
+
+def test_differences_exact_and_to_round_off():
+    old = {"n": 3, "x": 1.0, "err": 1e-12, "csv": "update,x\n1,0.5,nan\n", "label": "full"}
+    assert _differences(dict(old), old) == []
+    moved = {"n": 3, "x": 1.00000001, "err": 2e-12, "csv": "update,x\n1,0.50000002,nan\n", "label": "full"}
+    assert sorted(_differences(moved, old)) == [
+        ".csv: 'update,x\\n1,0.5,nan\\n' -> 'update,x\\n1,0.50000002,nan\\n'",
+        ".err: 1e-12 -> 2e-12",
+        ".x: 1.0 -> 1.00000001",
+    ]
+    assert _differences(moved, old, tolerant=True) == []
+    beyond = [({"n": 4}, ".n"), ({"x": 1.001}, ".x"), ({"label": "empty"}, ".label"),
+              ({"csv": "update,x\n2,0.5,nan\n"}, ".csv"),
+              ({"csv": "update,x\n1,0.5,0.5\n"}, ".csv")]  # fmt: skip
+    for change, where in beyond:  # a count, a number, a label, a count in a text, a nan become another
+        assert [d.split(":")[0] for d in _differences({**old, **change}, old, tolerant=True)] == [where]
 
 
 @pytest.mark.slow
 def test_seed_fixed_outputs_are_unchanged(tmp_path):
-    recorded = json.loads(GOLDEN.read_text())
+    records, kind = read_records(), machine_kind()
+    assert records, "no tests/data/golden.json: record it with python -m tests.golden --write"
     fresh = json.loads(json.dumps(produce(tmp_path)))  # the same JSON round trip as the record
-    changed = _differences(fresh, recorded)
-    assert not changed, "seed-fixed outputs moved:\n" + "\n".join(sorted(changed)[:40])
+    if any(not _differences(fresh, record) for record in records.values()):
+        return
+    if kind in records:
+        changed = _differences(fresh, records[kind])
+        assert not changed, f"seed-fixed outputs moved on {kind}:\n" + "\n".join(sorted(changed)[:40])
+    nearest = min(records, key=lambda k: len(_differences(fresh, records[k], tolerant=True)))
+    changed = _differences(fresh, records[nearest], tolerant=True)
+    assert not changed, (
+        f"seed-fixed outputs moved beyond round-off of the {nearest} record ({kind} has none):\n"
+        + "\n".join(sorted(changed)[:40])
+    )

@@ -15,9 +15,9 @@ holds one record per machine kind (``machine_kind``).
 
 ``tests/test_golden.py`` compares a fresh ``produce`` with the record of this machine's kind, and
 only where none is recorded, with the others to round-off. When a change is meant to move numbers
-(a defect fixed), re-record with ``--write`` and say in the commit which numbers moved: the other
-kinds' records are stale then, and their machines compare to round-off until they are recorded
-there with ``--add``.
+(a defect fixed), re-record with ``--write`` and say in the commit which numbers moved: it drops
+the other kinds' records, which are stale then, and their machines compare to round-off until
+they are recorded there with ``--add``.
 """
 
 from __future__ import annotations
@@ -40,8 +40,10 @@ TRAIN_FLAGS = ["--num-envs", "4", "--n-steps", "4", "--total-frames", "32", "--b
 
 
 def machine_kind() -> str:
-    """What the last bits of the numbers depend on: the CPU's architecture and the vector
-    instruction set that torch dispatches to (``x86_64-AVX2``, ``x86_64-AVX512``, ...)."""
+    """A proxy for what the last bits of the numbers depend on: the CPU's architecture and the
+    vector instruction set that torch dispatches to (``x86_64-AVX2``, ``x86_64-AVX512``, ...). It
+    leaves out what else may move them (the soft-DTW kernel's build for the CPU, the torch
+    version); a machine that differs only there falls to the round-off comparison."""
     return f"{platform.machine()}-{torch.backends.cpu.get_cpu_capability()}"
 
 

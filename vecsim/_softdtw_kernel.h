@@ -30,7 +30,12 @@ static inline REAL SFX(exp_neg)(REAL x)
     p = p * r + 0.5;
     p = p * r + 1.0;
     p = p * r + 1.0;
-    const int64_t bits = ((int64_t)n + 1023) << 52;
+    /* n + 1.5 * 2^52 holds n in its low mantissa bits: the integer without a double-to-int64
+     * conversion, which AVX2 has no vector instruction for */
+    const double shifted = n + 6755399441055744.0;
+    int64_t low;
+    __builtin_memcpy(&low, &shifted, sizeof low);
+    const int64_t bits = (low - 0x4338000000000000LL + 1023) << 52;
     double scale;
 #else
     const float r = __builtin_fmaf(n, 2.12194440e-4f, __builtin_fmaf(-n, 0.693359375f, x));
@@ -42,7 +47,10 @@ static inline REAL SFX(exp_neg)(REAL x)
     p = p * r + 0.5f;
     p = p * r + 1.0f;
     p = p * r + 1.0f;
-    const int32_t bits = ((int32_t)n + 127) << 23;
+    const float shifted = n + 12582912.0f;
+    int32_t low;
+    __builtin_memcpy(&low, &shifted, sizeof low);
+    const int32_t bits = (low - 0x4B400000 + 127) << 23;
     float scale;
 #endif
     __builtin_memcpy(&scale, &bits, sizeof scale);

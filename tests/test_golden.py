@@ -97,14 +97,13 @@ def test_seed_fixed_outputs_are_unchanged(tmp_path):
     records, kind = read_records(), machine_kind()
     assert records, "no tests/data/golden.json: record it with python -m tests.golden --write"
     fresh = json.loads(json.dumps(produce(tmp_path)))  # the same JSON round trip as the record
-    if any(not _differences(fresh, record) for record in records.values()):
-        return
-    if kind in records:
-        changed = _differences(fresh, records[kind])
-        assert not changed, f"seed-fixed outputs moved on {kind}:\n" + "\n".join(sorted(changed)[:40])
-    nearest = min(records, key=lambda k: len(_differences(fresh, records[k], tolerant=True)))
-    changed = _differences(fresh, records[nearest], tolerant=True)
-    assert not changed, (
+    exact = {k: _differences(fresh, record) for k, record in records.items()}
+    if not all(exact.values()):
+        return  # equal to a record
+    assert kind not in records, f"seed-fixed outputs moved on {kind}:\n" + "\n".join(sorted(exact[kind])[:40])
+    rounded = {k: _differences(fresh, record, tolerant=True) for k, record in records.items()}
+    nearest = min(rounded, key=lambda k: len(rounded[k]))
+    assert not rounded[nearest], (
         f"seed-fixed outputs moved beyond round-off of the {nearest} record ({kind} has none):\n"
-        + "\n".join(sorted(changed)[:40])
+        + "\n".join(sorted(rounded[nearest])[:40])
     )

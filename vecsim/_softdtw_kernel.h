@@ -47,10 +47,7 @@ static inline REAL SFX(exp_neg)(REAL x)
     p = p * r + 0.5f;
     p = p * r + 1.0f;
     p = p * r + 1.0f;
-    const float shifted = n + 12582912.0f;
-    int32_t low;
-    __builtin_memcpy(&low, &shifted, sizeof low);
-    const int32_t bits = (low - 0x4B400000 + 127) << 23;
+    const int32_t bits = ((int32_t)n + 127) << 23; /* AVX2 converts floats to int32 in vectors */
     float scale;
 #endif
     __builtin_memcpy(&scale, &bits, sizeof scale);

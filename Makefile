@@ -3,9 +3,11 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-TORCH_PIN := torch==2.13.0
-# The CPU wheel that lies on this workplace's machines; elsewhere pip takes the pin from the
-# PyTorch CPU index (never an unpinned torch, which would pull a CUDA build of several GB).
+# The CPU build by its local version label: PyPI's torch==2.13.0 for Linux is the CUDA build,
+# several GB with its nvidia packages. pip takes +cpu from a local wheel where one lies (as on
+# this workplace's machines), else from the PyTorch CPU index. pyproject's torch==2.13.0 is
+# satisfied by it, so the project's install adds no other torch.
+TORCH_PIN := torch==2.13.0+cpu
 TORCH_CPU_INDEX := https://download.pytorch.org/whl/cpu
 
 .PHONY: train test lint bench figures clean-venv

@@ -86,3 +86,18 @@ def test_python_version_and_no_hdf5_warning():
 
 def test_training_doc_shows_the_ppo_config():
     assert ppo_table() in (ROOT / "docs" / "TRAINING.md").read_text()
+
+
+def test_every_package_ships_in_the_wheel():
+    """pyproject's package list names every folder with an __init__.py under vecsim, agents, eval
+    (configs/ ships as vecsim.configs), so that an installed package runs every documented command."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {
+        ".".join(init.parent.relative_to(ROOT).parts)
+        for top in ("vecsim", "agents", "eval")
+        for init in (ROOT / top).rglob("__init__.py")
+    }
+    assert found <= listed, sorted(found - listed)
+    assert "vecsim.configs" in listed and (ROOT / "configs" / "__init__.py").is_file()

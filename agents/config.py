@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, fields
 
 from vecsim.core import DeployerCore
 from vecsim.files import check_table, typed_value
-from vecsim.manifest import load_manifest
+from vecsim.manifest import config_reference, load_manifest
 from vecsim.scenario import ScenarioError, load_scenario
 
 
@@ -171,6 +171,9 @@ class RunConfig:
     def from_dict(cls, data: dict) -> RunConfig:
         """The inverse of ``to_dict``; PPO fields it lacks take their defaults."""
         data = dict(data)
+        for key in ("manifest", "scenario"):  # a run written with absolute paths reads as one with names
+            if isinstance(data.get(key), str):
+                data[key] = config_reference(data[key], key)
         data["ppo"] = PPOConfig(**data.get("ppo", {}))
         return cls(**data)
 
@@ -223,7 +226,8 @@ def make_run_config(
         )
     DeployerCore(manifest, scenario, num_envs // num_collectors)  # the manifest and scenario fit together
     return RunConfig(
-        scenario=scenario.source, manifest=manifest.source, num_envs=num_envs, total_frames=total_frames,
+        scenario=config_reference(scenario.source, "scenario"), manifest=config_reference(manifest.source),
+        num_envs=num_envs, total_frames=total_frames,
         seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,
         eval_envs=eval_envs, eval_candidates=eval_candidates, eval_draws=eval_draws, ppo=config,
         labelling=scenario.episode.labelling, threads=threads,

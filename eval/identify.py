@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from eval.runs import RunError, load_run
+from eval.runs import RunError, TrainedRun, load_run
 from vecsim.cli import (
     UsageError,
     bounded_float,
@@ -201,13 +201,12 @@ def fit(args) -> int:
 
 
 def classify_classical(
-    args, classifier: BarycenterClassifier, t: np.ndarray, rates: np.ndarray
+    args, classifier: BarycenterClassifier, run: TrainedRun | None, t: np.ndarray, rates: np.ndarray
 ) -> list[dict]:
     """``--method lsq`` (with the telemetry's wheel speeds) or ``likelihood``, over the classifier's
-    configurations, with the sequence and manifest of the run (or of the classifier's
+    configurations, with the sequence and manifest of the ``run`` (or of the classifier's
     calibration)."""
-    if args.run is not None:
-        run = load_run(args.run)
+    if run is not None:
         manifest, sequence = run.manifest, run.sequence
     else:
         source = classifier.calibration.get("manifest")
@@ -308,10 +307,11 @@ def main(argv=None) -> int:
     try:
         if args.command == "fit":
             return fit(args)
-        classifier = BarycenterClassifier.load(args.classifier or args.run / "classifier.pt")
+        run = load_run(args.run) if args.run is not None else None  # its files must belong together
+        classifier = run.classifier if run is not None else BarycenterClassifier.load(args.classifier)
         t, rates = read_telemetry(args.telemetry)
         if args.method != "softdtw":
-            results = classify_classical(args, classifier, t, rates)
+            results = classify_classical(args, classifier, run, t, rates)
         else:
             series = telemetry_series(
                 t,

@@ -15,7 +15,7 @@ from pathlib import Path
 from agents.config import RunConfig
 from vecsim.files import read_json
 from vecsim.identification import BarycenterClassifier, ClassifierError
-from vecsim.manifest import Manifest, ManifestError, load_manifest
+from vecsim.manifest import Manifest, ManifestError, config_reference, load_manifest
 from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
 from vecsim.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
 
@@ -63,7 +63,9 @@ def load_run(folder: Path, need=("config.json", "classifier.pt", "best_sequence.
             "calibrated for: not the files of one run"
         )
     made_for = classifier.calibration.get("scenario") if classifier is not None else None
-    if made_for is not None and Path(made_for).resolve() != Path(scenario.source).resolve():
+    if made_for is not None and config_reference(made_for, "scenario") != config_reference(
+        scenario.source, "scenario"
+    ):
         raise RunError(
             f"{folder / 'classifier.pt'} was calibrated with the scenario {made_for}, but config.json names "
             f"{scenario.source}: not the files of one run"

@@ -394,6 +394,10 @@ def test_run_files_of_different_manifests_are_refused(bad, tmp_path):
     for main in (robustness, plots):
         code, _, err = run_command(main, ["--run", str(run)])
         assert code == 2 and "not the files of one run" in err, err
+    for method in ("softdtw", "lsq", "likelihood"):  # softdtw used to classify with exit 0
+        args = ["classify", "--run", str(run), "--telemetry", bad["R0"], "--method", method]
+        code, _, err = run_command(identify, args)
+        assert code == 2 and "not the files of one run" in err, (method, err)
 
 
 @pytest.mark.slow

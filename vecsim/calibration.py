@@ -16,7 +16,7 @@ import torch
 from vecsim.core import DeployerCore
 from vecsim.identification import BarycenterClassifier
 from vecsim.limits import MAX_SPACECRAFT
-from vecsim.manifest import Manifest
+from vecsim.manifest import Manifest, config_reference
 from vecsim.scenario import Scenario, candidate_stages
 from vecsim.sequence import Sequence, sequence_to_json
 
@@ -63,7 +63,8 @@ def calibrate_classifier(
         duration=float(sum(sequence.durations)),
         X_held_out=held_out.reshape(-1, *held_out.shape[2:]), y_held_out=labels,
         sequence=sequence_to_json(sequence, manifest),
-        calibration={"manifest": manifest.source, "scenario": scenario.source,
+        calibration={"manifest": config_reference(manifest.source),
+                     "scenario": config_reference(scenario.source, "scenario"),
                      "stages": list(candidate_stages(scenario, manifest)), "realisations": realisations,
                      "seed": seed},
     )  # fmt: skip

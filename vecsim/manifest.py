@@ -506,6 +506,22 @@ def resolve_config_path(name_or_path: str | Path, kind: str = "manifest") -> Pat
     raise ManifestError(f"{kind} {str(name_or_path)!r} is neither a file nor a shipped {kind} {names}")
 
 
+SHIPPED_FOLDERS = {"manifest": "", "scenario": "scenarios"}  # inside vecsim.configs
+
+
+def config_reference(name_or_path: str | Path, kind: str = "manifest") -> str:
+    """How a run's files record a manifest or scenario (``kind``): a shipped file by its name
+    (``deployer6``, ``speed``), which every installation resolves to its own copy, so that the
+    run's folder still works in another checkout or on another machine; another existing file by
+    its absolute path; anything else (a name already, or a file that is gone) as it is."""
+    path = Path(name_or_path)
+    if not path.is_file():
+        return str(name_or_path)
+    path = path.resolve()
+    folder = Path(str(resources.files("vecsim.configs"))).resolve() / SHIPPED_FOLDERS[kind]
+    return path.stem if path.parent == folder and path.suffix == ".toml" else str(path)
+
+
 def load_manifest(name_or_path: str | Path | Manifest) -> Manifest:
     """Read and validate a manifest TOML file (a path, or the name of a shipped manifest); a
     ``Manifest`` is returned as it is."""

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from eval.identify import main
 from vecsim.calibration import calibrate_classifier
@@ -180,3 +181,18 @@ def test_likelihood_method_identifies_and_flags_a_much_heavier_payload(classifie
     )
     text = capsys.readouterr().out
     assert "configuration: unknown" in text and "the chi-square quantile at 1 - 0.001" in text
+
+
+def test_float32_and_jittered_timestamps_give_the_same_series():
+    """The soft-DTW path reads float32 or jittered times (within a thousandth of a step) as the
+    regular samples they are; 1% jitter is refused, naming the steps."""
+    from vecsim.identification import TelemetryError, telemetry_series
+
+    t = np.arange(201) * 0.1
+    rates = np.random.default_rng(0).normal(0.0, 1e-3, (2, 201, 3))
+    exact = telemetry_series(t, rates, 20.0, 2.0, 1000.0)
+    jitter = np.random.default_rng(1).uniform(-4e-5, 4e-5, t.shape)
+    for times in (t.astype(np.float32), t + jitter):
+        assert torch.equal(telemetry_series(times, rates, 20.0, 2.0, 1000.0), exact)
+    with pytest.raises(TelemetryError, match="not evenly spaced, within 0.001 of a step"):
+        telemetry_series(t + 25 * jitter, rates, 20.0, 2.0, 1000.0)

@@ -114,6 +114,24 @@ def test_telemetry_off_the_gyro_clock_is_refused():
         estimate_inertia(manifest, sequence, out["t"] * 1.5, out["omega_measured"], out["wheel_speed"])
 
 
+def test_float32_and_jittered_timestamps_give_the_same_estimate():
+    """Flight logs store time in float32 or with clock jitter: within a thousandth of a step the
+    samples are the gyro's, and the estimate is the one from exact times; beyond it, refused."""
+    manifest = load_manifest("deployer")
+    sequence = load_sequence(SEQUENCE, manifest)
+    out = simulate(manifest, 0, sequence, realisations=2, seed=0)
+    t = out["t"]
+    jitter = np.random.default_rng(0).uniform(-4e-5, 4e-5, t.shape)  # 0.4 ms: 4e-4 of the 0.1 s step
+    exact = estimate_inertia(manifest, sequence, t, out["omega_measured"], out["wheel_speed"])
+    for times in (t.astype(np.float32), t + jitter):
+        fit = estimate_inertia(manifest, sequence, times, out["omega_measured"], out["wheel_speed"])
+        assert torch.equal(fit.inertia, exact.inertia)
+    with pytest.raises(
+        ValueError, match="every 0.1 s .the manifest.s gyro., within 0.001 of a step; it starts at"
+    ):
+        estimate_inertia(manifest, sequence, t + 10 * jitter, out["omega_measured"], out["wheel_speed"])
+
+
 def test_a_reordered_subset_of_configurations_keeps_each_name_with_its_inertia():
     manifest = load_manifest("deployer")
     sequence = load_sequence(SEQUENCE, manifest)

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from vecsim.barycenter import softdtw_barycenter
-from vecsim.limits import MAX_GAMMA, MAX_SEED
+from vecsim.limits import MAX_GAMMA, MAX_SEED, SAMPLING_RTOL
 from vecsim.softdtw import cdist_soft_dtw
 
 FORMAT = 2  # classifier.pt; format 1 (the same keys, duration only in the sequence) is read too
@@ -55,24 +55,26 @@ def telemetry_series(
 ) -> torch.Tensor:
     """Series (R, T, 3) of recorded telemetry, as the classifier sees them.
 
-    t (n,) s since the sequence started, evenly spaced, with a sample at t = 0 (the state before
-    any actuation); rates (R, n, 3) rad/s. The means cover (0, duration], ``duration * sample_hz``
-    of them.
+    t (n,) s since the sequence started, evenly spaced (each step within ``SAMPLING_RTOL`` of
+    their mean), with a sample at t = 0 (the state before any actuation); rates (R, n, 3) rad/s.
+    The means cover (0, duration], ``duration * sample_hz`` of them.
     """
     if len(t) < 2:
         raise TelemetryError(f"{source}: needs at least 2 samples, got {len(t)}")
     dt = np.diff(t)
-    if np.abs(dt - dt.mean()).max() > 1e-6 * dt.mean():
+    step, slack = dt.mean(), SAMPLING_RTOL * dt.mean()
+    if np.abs(dt - step).max() > slack:
         raise TelemetryError(
-            f"{source}: samples are not evenly spaced (steps from {dt.min()} to {dt.max()} s)"
+            f"{source}: samples are not evenly spaced, within {SAMPLING_RTOL:g} of a step "
+            f"(steps from {dt.min():.9g} to {dt.max():.9g} s)"
         )
-    per_window = 1.0 / (sample_hz * dt.mean())
-    if abs(per_window - round(per_window)) > 1e-6 or round(per_window) < 1:
+    per_window = 1.0 / (sample_hz * step)
+    if abs(per_window - round(per_window)) > SAMPLING_RTOL * per_window or round(per_window) < 1:
         raise TelemetryError(
-            f"{source}: cannot resample {1 / dt.mean():.6g} Hz telemetry to the classifier's "
+            f"{source}: cannot resample {1 / step:.6g} Hz telemetry to the classifier's "
             f"{sample_hz:g} Hz: the rate must be a whole multiple of it"
         )
-    if t[-1] < duration - 1e-9 or t[0] > 1e-9:
+    if t[-1] < duration - slack or t[0] > slack:
         raise TelemetryError(
             f"{source}: covers {t[0]:g} to {t[-1]:g} s, but the sequence runs from 0 to {duration:g} s"
         )

@@ -49,6 +49,7 @@ from vecsim.action import ActionLayout
 from vecsim.actuators import pwm_on_time, valve_step
 from vecsim.dynamics import cross, rotate_to_body
 from vecsim.manifest import Manifest, steps_in
+from vecsim.rollout import check_gyro_times
 from vecsim.sequence import Sequence
 
 PARAMETERS = ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
@@ -184,10 +185,7 @@ def estimate_inertia(
     w = torch.as_tensor(rates, dtype=torch.float64)
     R, T = w.shape[:2]
     n = T - 1
-    if not np.allclose(np.diff(t), dt_s, rtol=1e-6, atol=1e-9) or abs(t[0]) > 1e-9:
-        raise ValueError(
-            f"telemetry must start at t = 0 and be sampled every {dt_s:g} s (the manifest's gyro)"
-        )
+    check_gyro_times(t, dt_s)
     weights = window_weights(n, window)  # (K, n)
     K = weights.shape[0]
     if 3 * K < 6:

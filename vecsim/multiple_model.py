@@ -31,7 +31,7 @@ from scipy.stats import chi2
 from vecsim.dynamics import Plant, initial_state
 from vecsim.manifest import Manifest
 from vecsim.noise import draw_realisation
-from vecsim.rollout import gyro_period_steps, run_sequence
+from vecsim.rollout import check_gyro_times, gyro_period_steps, run_sequence
 from vecsim.sequence import Sequence
 
 ERROR_SOURCES = (  # realisation field, manifest sigma (noise.<name>), nominal value
@@ -131,10 +131,7 @@ def classify_by_likelihood(
     configurations = list(manifest.configurations if configurations is None else configurations)
     names = [c.name for c in configurations]
     period = 1.0 / manifest.gyro.rate_hz
-    if not np.allclose(np.diff(t), period, rtol=1e-6, atol=1e-9) or abs(t[0]) > 1e-9:
-        raise ValueError(
-            f"telemetry must start at t = 0 and be sampled every {period:g} s (the manifest's gyro)"
-        )
+    check_gyro_times(t, period)
     rates = torch.as_tensor(rates, dtype=torch.float64)
     with torch.no_grad():
         responses, _ = simulated_responses(

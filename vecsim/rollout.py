@@ -10,9 +10,11 @@ from __future__ import annotations
 import threading
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from vecsim.dynamics import Plant, State, body_rates, step, wheel_speed
+from vecsim.limits import SAMPLING_RTOL
 from vecsim.manifest import Manifest, steps_in
 
 
@@ -53,6 +55,20 @@ def gyro_period_steps(manifest: Manifest, dt: float | None = None) -> int:
     if n is None:
         raise ValueError(f"gyro period {1.0 / manifest.gyro.rate_hz} s is not a whole number of {dt} s steps")
     return n
+
+
+def check_gyro_times(t, period: float) -> None:
+    """Refuse (ValueError) telemetry times t (T,) s that do not start at 0 and step by the gyro's
+    ``period`` s, each within ``SAMPLING_RTOL`` of a step (float32 timestamps and clock jitter)."""
+    t = np.asarray(t, dtype=np.float64)
+    slack = SAMPLING_RTOL * period
+    if abs(t[0]) > slack or np.abs(np.diff(t) - period).max(initial=0.0) > slack:
+        steps = np.diff(t)
+        found = f"steps from {steps.min():.9g} to {steps.max():.9g} s" if len(steps) else "one sample"
+        raise ValueError(
+            f"telemetry must start at t = 0 and be sampled every {period:g} s (the manifest's gyro), "
+            f"within {SAMPLING_RTOL:g} of a step; it starts at {t[0]:.9g} s, {found}"
+        )
 
 
 def step_and_sample(

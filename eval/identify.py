@@ -27,7 +27,7 @@ given the gyro noise, "unknown" when even its chi-square statistic is beyond the
 
 ``fit`` builds a classifier from recorded, labelled responses alone (the paper's telemetry case,
 where the sequence cannot be changed): one barycenter per label, and the open-set threshold from
-those same responses (``vecsim.identification.open_set_threshold``).
+those same responses (``vecsim.identification.open_set_threshold``), at least 2 of each label.
 """
 
 from __future__ import annotations
@@ -167,6 +167,9 @@ def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return t, rates
 
 
+MIN_RESPONSES = 2  # per configuration, for ``fit``: one response has no spread to widen the threshold by
+
+
 def fit(args) -> int:
     """``fit``: one barycenter per label of the telemetry files, written to ``--out``."""
     if len(args.labels) != len(args.telemetry):
@@ -184,6 +187,13 @@ def fit(args) -> int:
         t, rates = read_telemetry(path)
         groups.setdefault(label, []).append(
             telemetry_series(t, rates, args.duration, args.sample_hz, args.rate_scale, str(path))
+        )
+    few = {label: sum(len(s) for s in parts) for label, parts in groups.items()}
+    few = {label: n for label, n in few.items() if n < MIN_RESPONSES}
+    if few:  # the threshold is the largest distance plus its spread over the responses
+        raise UsageError(
+            f"--labels: responses per configuration {few}; the open-set threshold needs at least "
+            f"{MIN_RESPONSES} of each (a telemetry file may hold several)"
         )
     lengths = {s.shape[1] for parts in groups.values() for s in parts}
     if len(lengths) != 1:
@@ -267,7 +277,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("fit", help="build a classifier from labelled telemetry alone")
     p.add_argument("--telemetry", type=input_file, nargs="+", required=True, help="telemetry files")
-    p.add_argument("--labels", nargs="+", required=True, help="configuration name of each file")
+    p.add_argument(
+        "--labels", nargs="+", required=True,
+        help="configuration name of each file; at least 2 responses of each configuration in all",
+    )  # fmt: skip
     p.add_argument(
         "--duration", type=positive_float, required=True,
         help="s of actuation the telemetry covers, a whole number of classifier samples",
@@ -345,8 +358,12 @@ def main(argv=None) -> int:
             print(f"{head}configuration: {r['configuration']} ({margin})")
         else:
             nearest = r["distances"][r["nearest"]]
-            origin = ("calibrated on held-out responses" if args.method == "softdtw"
-                      else f"the chi-square quantile at 1 - {args.alpha:g}")  # fmt: skip
+            if args.method != "softdtw":
+                origin = f"the chi-square quantile at 1 - {args.alpha:g}"
+            elif "held_out_accuracy" in classifier.calibration:
+                origin = "calibrated on held-out responses"
+            else:  # fit from telemetry
+                origin = "calibrated on the responses it was fitted to"
             print(f"{head}configuration: unknown: nearest is {r['nearest']} at {nearest:.4g}, beyond "
                   f"the threshold {r['threshold']:.4g}, {origin}")  # fmt: skip
         measure = {"softdtw": "soft-DTW", "lsq": "Mahalanobis^2", "likelihood": "chi-square"}[args.method]

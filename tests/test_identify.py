@@ -88,6 +88,24 @@ def test_csv_round_trip_and_fit_from_telemetry(classifiers, tmp_path, capsys):
     capsys.readouterr()
     assert main(["classify", "--classifier", str(out), "--telemetry", str(csv)]) == 0
     assert "configuration: P1_deployed,_P2_aboard" in capsys.readouterr().out
+    # fitted without the last configuration, a recording of it is unknown, by the fitted threshold
+    partial = tmp_path / "partial.pt"
+    args = [
+        "fit",
+        "--telemetry",
+        *files[:-4],
+        "--labels",
+        *labels[:-4],
+        "--duration",
+        "20",
+        "--out",
+        str(partial),
+    ]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(["classify", "--classifier", str(partial), "--telemetry", files[-1]]) == 0
+    printed = capsys.readouterr().out
+    assert "configuration: unknown" in printed and "calibrated on the responses it was fitted to" in printed
 
 
 @pytest.mark.parametrize(
@@ -120,6 +138,15 @@ def test_fit_refuses_mismatched_labels_and_writes_nothing(classifiers, tmp_path,
     args = ["fit", "--telemetry", str(telemetry), "--labels", "a", "--duration", "40", "--out", str(out)]
     assert main(args) == 2
     assert "but the sequence runs from 0 to 40 s" in capsys.readouterr().err
+    assert not out.exists()
+    # one response of a configuration gives no spread for the open-set threshold
+    other = write_npz(tmp_path / "b.npz", manifest, 1, sequence, seed=2)
+    args = ["fit", "--telemetry", str(telemetry), str(telemetry), str(other), "--labels", "a", "a", "b",
+            "--duration", "20", "--out", str(out)]  # fmt: skip
+    assert main(args) == 2
+    assert "--labels: responses per configuration {'b': 1}; the open-set threshold needs at least 2" in (
+        capsys.readouterr().err
+    )
     assert not out.exists()
 
 

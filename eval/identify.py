@@ -38,6 +38,7 @@ import io
 import json
 import math
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +68,8 @@ METHODS = ("softdtw", "lsq", "likelihood")
 
 
 def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    if not zipfile.is_zipfile(path):  # else numpy tries it as a pickle and says so
+        raise TelemetryError(f"{path}: not an npz archive (numpy.savez writes a zip file)")
     try:
         data = np.load(path, allow_pickle=False)
         files = sorted(data.files)
@@ -153,7 +156,12 @@ def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
     t, rates = _read_npz(path) if path.suffix.lower() == ".npz" else _read_csv(path)
     if rates.shape[0] == 0:
         raise TelemetryError(f"{path}: holds no series (omega_measured of shape {rates.shape})")
-    if rates.shape[-1] != 3 or rates.shape[-2] != t.shape[0]:
+    if rates.shape[-1] != 3:
+        raise TelemetryError(
+            f"{path}: rates of shape {rates.shape} have {rates.shape[-1]} components a sample, "
+            "not 3 (x, y, z)"
+        )
+    if rates.shape[-2] != t.shape[0]:
         raise TelemetryError(f"{path}: rates of shape {rates.shape} do not match {t.shape[0]} times")
     bad = np.argwhere(~np.isfinite(rates).all(-1) | ~np.isfinite(t)[None])
     if len(bad):

@@ -100,6 +100,10 @@ def bad(tmp_path_factory, run_dir_module):
     files["string_npz"] = str(tmp / "strings.npz")
     np.savez(tmp / "four.npz", t=np.arange(5) * 0.1, omega_measured=np.zeros((1, 1, 5, 3)))
     files["four_npz"] = str(tmp / "four.npz")
+    (tmp / "text.npz").write_text("t,wx,wy,wz\n0,0,0,0\n")
+    files["text_npz"] = str(tmp / "text.npz")
+    np.savez(tmp / "two.npz", t=np.arange(5) * 0.1, omega_measured=np.zeros((1, 5, 2)))
+    files["two_npz"] = str(tmp / "two.npz")
     t = np.arange(201) * 0.1  # 20 s at 10 Hz, the four-slot sequence of the run
     rows = "".join(f"{v:.1f},0,0,0\n" for v in t)
     (tmp / "telemetry.csv").write_text("t,wx,wy,wz\n" + rows)
@@ -262,9 +266,12 @@ CASES = [
     (identify, ["classify", "--classifier", "{gamma_huge}", "--telemetry", "{telemetry}"], "gamma must be at most 1e+06"),
     (identify, ["classify", "--classifier", "{seed_bad}", "--telemetry", "{telemetry}"], "calibration seed must be an integer"),
     (identify, [*FIT, "--duration", "20", "--labels", ""], "a configuration name must not be empty"),
-    (identify, [*FIT[:-1], "/sys/x.pt", "--duration", "20"], "cannot"),
+    (identify, ["fit", "--telemetry", "{telemetry}", "{telemetry}", "--labels", "a", "a", "--out", "/sys/x.pt",
+                "--duration", "20"], "cannot"),  # fmt: skip
     (identify, [*CLASSIFY, "{latin1_csv}"], "not a text file in UTF-8"),
-    (identify, [*CLASSIFY, "{corrupt_npz}"], "not a readable npz of telemetry"),
+    (identify, [*CLASSIFY, "{corrupt_npz}"], "not an npz archive (numpy.savez writes a zip file)"),
+    (identify, [*CLASSIFY, "{text_npz}"], "not an npz archive (numpy.savez writes a zip file)"),
+    (identify, [*CLASSIFY, "{two_npz}"], "have 2 components a sample, not 3 (x, y, z)"),
     (identify, [*CLASSIFY, "{object_npz}"], "not a readable npz of telemetry"),
     (identify, [*CLASSIFY, "{string_npz}"], "t holds <U3 values, not real numbers"),
     (identify, [*CLASSIFY, "{four_npz}"], "omega_measured (T, 3) or (R, T, 3)"),

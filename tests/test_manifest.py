@@ -64,6 +64,10 @@ def _drop(path):
             _set(("thrusters", "torque"), [[1.0, 0.0], [0.0, 1.0]]),
             r"thrusters\.torque must have 3 rows",
         ),
+        (
+            _set(("thrusters", "torque"), [[1.0, 0.0], [0.0, 1.0], [0.0]]),
+            r"thrusters\.torque rows must have one length, got rows of \[2, 2, 1\] numbers",
+        ),
         (_set(("gyro", "noise_sigma"), -1e-5), r"gyro\.noise_sigma must be >= 0"),
         (_set(("deployment", "order"), ["P1", "P3"]), r"unknown payload\(s\) \['P3'\]"),
         (_set(("simulation", "dt"), 0.3), r"slot_duration 5.0 s is not a whole number"),

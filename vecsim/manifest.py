@@ -237,6 +237,10 @@ def _coerce(source: str, key: str, kind: str, value):
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise ManifestError(f"{where} must be a list of names, got {value!r}")
         return value
+    if kind == "matrix" and isinstance(value, list) and all(isinstance(row, list) for row in value):
+        lengths = [len(row) for row in value]
+        if len(set(lengths)) > 1:  # else numpy's error calls a ragged matrix non-numeric
+            raise ManifestError(f"{where} rows must have one length, got rows of {lengths} numbers")
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):

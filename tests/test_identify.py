@@ -223,3 +223,8 @@ def test_float32_and_jittered_timestamps_give_the_same_series():
         assert torch.equal(telemetry_series(times, rates, 20.0, 2.0, 1000.0), exact)
     with pytest.raises(TelemetryError, match="not evenly spaced, within 0.001 of a step"):
         telemetry_series(t + 25 * jitter, rates, 20.0, 2.0, 1000.0)
+    long = np.arange(2000) * 0.10009  # even steps, 0.09% long: sample 1999 is 1.8 steps late
+    with pytest.raises(TelemetryError, match="whole multiple of it, within 0.001 of a step over the whole"):
+        telemetry_series(long, np.zeros((1, 2000, 3)), 200.0, 2.0, 1000.0)
+    with pytest.raises(TelemetryError, match="needs a sample at t = 0"):
+        telemetry_series(t[:-1] + 0.05, rates[:, 1:], 10.0, 2.0, 1000.0)

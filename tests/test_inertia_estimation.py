@@ -126,10 +126,12 @@ def test_float32_and_jittered_timestamps_give_the_same_estimate():
     for times in (t.astype(np.float32), t + jitter):
         fit = estimate_inertia(manifest, sequence, times, out["omega_measured"], out["wheel_speed"])
         assert torch.equal(fit.inertia, exact.inertia)
-    with pytest.raises(
-        ValueError, match="every 0.1 s .the manifest.s gyro., within 0.001 of a step; it starts at"
-    ):
-        estimate_inertia(manifest, sequence, t + 10 * jitter, out["omega_measured"], out["wheel_speed"])
+    drift = t * (1 + 2e-5)  # each step within bounds, but sample 200 is 4e-4 s, 0.004 steps, late
+    nan = np.where(np.arange(len(t)) == 7, np.nan, t)
+    for times, sample in ((t + 10 * jitter, ""), (drift, "sample 51 "), (nan, "sample 7 is at nan")):
+        refusal = f"every 0.1 s .the manifest.s gyro., within 0.001 of a step; {sample}"
+        with pytest.raises(ValueError, match=refusal):
+            estimate_inertia(manifest, sequence, times, out["omega_measured"], out["wheel_speed"])
 
 
 def test_a_reordered_subset_of_configurations_keeps_each_name_with_its_inertia():

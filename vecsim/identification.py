@@ -55,32 +55,35 @@ def telemetry_series(
 ) -> torch.Tensor:
     """Series (R, T, 3) of recorded telemetry, as the classifier sees them.
 
-    t (n,) s since the sequence started, evenly spaced (each step within ``SAMPLING_RTOL`` of
-    their mean), with a sample at t = 0 (the state before any actuation); rates (R, n, 3) rad/s.
+    t (n,) s since the sequence started, evenly spaced (each sample within ``SAMPLING_RTOL`` of a
+    step of its regular time), with a sample at t = 0 (the state before any actuation); rates
+    (R, n, 3) rad/s.
     The means cover (0, duration], ``duration * sample_hz`` of them.
     """
     if len(t) < 2:
         raise TelemetryError(f"{source}: needs at least 2 samples, got {len(t)}")
     dt = np.diff(t)
-    step, slack = dt.mean(), SAMPLING_RTOL * dt.mean()
-    if np.abs(dt - step).max() > slack:
+    if not (np.abs(dt - dt.mean()) <= SAMPLING_RTOL * dt.mean()).all():
         raise TelemetryError(
             f"{source}: samples are not evenly spaced, within {SAMPLING_RTOL:g} of a step "
             f"(steps from {dt.min():.9g} to {dt.max():.9g} s)"
         )
-    per_window = 1.0 / (sample_hz * step)
-    if abs(per_window - round(per_window)) > SAMPLING_RTOL * per_window or round(per_window) < 1:
+    n = round(1.0 / (sample_hz * dt.mean()))  # samples a classifier window
+    step = 1.0 / (sample_hz * max(n, 1))  # what a whole multiple of the classifier's rate steps by
+    slack = SAMPLING_RTOL * step
+    if n < 1 or not (np.abs(t - t[0] - step * np.arange(len(t))) <= slack).all():  # no drift either
         raise TelemetryError(
-            f"{source}: cannot resample {1 / step:.6g} Hz telemetry to the classifier's "
-            f"{sample_hz:g} Hz: the rate must be a whole multiple of it"
+            f"{source}: cannot resample {1 / dt.mean():.6g} Hz telemetry to the classifier's "
+            f"{sample_hz:g} Hz: the rate must be a whole multiple of it, within {SAMPLING_RTOL:g} of a "
+            "step over the whole recording"
         )
-    if t[-1] < duration - slack or t[0] > slack:
-        raise TelemetryError(
-            f"{source}: covers {t[0]:g} to {t[-1]:g} s, but the sequence runs from 0 to {duration:g} s"
-        )
-    n = round(per_window)
     windows = round(duration * sample_hz)
     start = int(np.argmin(np.abs(t))) + 1  # the sample at t = 0 is the state before any actuation
+    if abs(t[start - 1]) > slack or len(t) - start < windows * n:
+        raise TelemetryError(
+            f"{source}: covers {t[0]:g} to {t[-1]:g} s, but the sequence runs from 0 to {duration:g} s "
+            "(and needs a sample at t = 0)"
+        )
     body = torch.as_tensor(rates[:, start : start + windows * n], dtype=torch.float64)
     return relative_series(boxcar_means(body, n), rate_scale)
 

@@ -497,15 +497,18 @@ def _check_steps(source: str, sim: dict, thr: dict, gyro: dict) -> None:
 
 
 def resolve_config_path(name_or_path: str | Path, kind: str = "manifest") -> Path:
-    """A path as given, or a shipped file by name: ``deployer`` -> ``configs/deployer.toml``."""
+    """A file as given, or a shipped file by name: ``deployer`` -> ``configs/deployer.toml`` (also
+    where a folder of that name lies in the working directory, such as a run's ``--out``)."""
     path = Path(name_or_path)
-    if path.exists():
+    if path.is_file():
         return path
     shipped = resources.files("vecsim.configs")
     for candidate in (str(name_or_path), f"{name_or_path}.toml"):
         entry = shipped.joinpath(candidate)
         if entry.is_file():
             return Path(str(entry))
+    if path.exists():  # a folder: read_toml says so
+        return path
     names = sorted(p.name.removesuffix(".toml") for p in shipped.iterdir() if p.name.endswith(".toml"))
     raise ManifestError(f"{kind} {str(name_or_path)!r} is neither a file nor a shipped {kind} {names}")
 
@@ -521,9 +524,10 @@ def config_reference(name_or_path: str | Path, kind: str = "manifest") -> str:
     path = Path(name_or_path)
     if not path.is_file():
         return str(name_or_path)
-    path = path.resolve()
     folder = Path(str(resources.files("vecsim.configs"))).resolve() / SHIPPED_FOLDERS[kind]
-    return path.stem if path.parent == folder and path.suffix == ".toml" else str(path)
+    if path.suffix == ".toml" and path.absolute().parent.resolve() == folder:  # a link in it counts too
+        return path.stem
+    return str(path.resolve())
 
 
 def load_manifest(name_or_path: str | Path | Manifest) -> Manifest:

@@ -58,16 +58,15 @@ def gyro_period_steps(manifest: Manifest, dt: float | None = None) -> int:
 
 
 def check_gyro_times(t, period: float) -> None:
-    """Refuse (ValueError) telemetry times t (T,) s that do not start at 0 and step by the gyro's
-    ``period`` s, each within ``SAMPLING_RTOL`` of a step (float32 timestamps and clock jitter)."""
+    """Refuse (ValueError) telemetry times t (T,) s other than sample k at k ``period`` s (the
+    gyro's), each within ``SAMPLING_RTOL`` of a step (float32 timestamps, clock jitter; no drift)."""
     t = np.asarray(t, dtype=np.float64)
-    slack = SAMPLING_RTOL * period
-    if abs(t[0]) > slack or np.abs(np.diff(t) - period).max(initial=0.0) > slack:
-        steps = np.diff(t)
-        found = f"steps from {steps.min():.9g} to {steps.max():.9g} s" if len(steps) else "one sample"
+    off = np.abs(t - period * np.arange(len(t)))
+    if not (off <= SAMPLING_RTOL * period).all():  # NaN is off too
+        k = int(np.argmin(off <= SAMPLING_RTOL * period))
         raise ValueError(
             f"telemetry must start at t = 0 and be sampled every {period:g} s (the manifest's gyro), "
-            f"within {SAMPLING_RTOL:g} of a step; it starts at {t[0]:.9g} s, {found}"
+            f"within {SAMPLING_RTOL:g} of a step; sample {k} is at {t[k]:.9g} s"
         )
 
 

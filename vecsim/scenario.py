@@ -171,12 +171,13 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     if isinstance(name_or_path, Scenario):
         return name_or_path
     path = Path(name_or_path)
-    if not path.exists():
+    if not path.is_file():  # a shipped name, also where a folder of that name lies here
         entry = resources.files("vecsim.configs").joinpath("scenarios", f"{name_or_path}.toml")
-        if not entry.is_file():
+        if entry.is_file():
+            path = Path(str(entry))
+        elif not path.exists():
             raise ScenarioError(
                 f"unknown scenario {str(name_or_path)!r}: not a file, and the shipped scenarios are "
                 f"{scenario_names()}"
             )
-        path = Path(str(entry))
     return parse_scenario(read_toml(path, "scenario", ScenarioError), source=str(path))

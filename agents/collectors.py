@@ -198,11 +198,12 @@ def make_collector(
               for shared, part in zip(mirrors, parts)]  # fmt: skip
     # atomic: workers copy the weights when told (after each update), never a half-updated network
     sync = {"policy": SharedMemWeightSyncScheme(atomic=True)}
-    # use_buffers: what TorchRL assumes for fixed specs, said so that it does not warn at each start
+    # use_buffers and no policy transforms: what TorchRL 0.15 does unasked, said so that it does not
+    # warn at each start (as for the one collector above)
     collector = Collector(
         makers, actor, num_collectors=n, sync=True, cat_results=0, num_threads=config.threads,
         num_sub_threads=config.threads, weight_sync_schemes=sync, create_env_kwargs=kwargs, use_buffers=True,
-        **common,
+        auto_register_policy_transforms=False, **common,
     )  # fmt: skip
     return collector, InFlight(env, mirrors)
 

@@ -136,6 +136,7 @@ def make_distributed_collector(makers: list, actor, frames_per_batch: int, total
                 makers, actor, frames_per_batch=frames_per_batch, total_frames=total_frames, sync=True,
                 launcher=LAUNCHERS[how.launcher], backend="gloo", tcp_port=how.port, reset_at_each_iter=False,
                 device=device, postproc=lambda batch: batch.contiguous().reshape(-1, batch.shape[-1]),
+                collector_kwargs={"auto_register_policy_transforms": False},  # TorchRL 0.15's way, unwarned
             )  # fmt: skip
     except (dist.DistError, RuntimeError) as err:
         for job in set(multiprocessing.active_children()) - before:  # the workers it started

@@ -57,8 +57,7 @@ def telemetry_series(
 
     t (n,) s since the sequence started, evenly spaced (each sample within ``SAMPLING_RTOL`` of a
     step of its regular time), with a sample at t = 0 (the state before any actuation); rates
-    (R, n, 3) rad/s.
-    The means cover (0, duration], ``duration * sample_hz`` of them.
+    (R, n, 3) rad/s. The means cover (0, duration], ``duration * sample_hz`` of them.
     """
     if len(t) < 2:
         raise TelemetryError(f"{source}: needs at least 2 samples, got {len(t)}")

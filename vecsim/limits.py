@@ -6,4 +6,4 @@ MAX_SEED = 2**31 - 1  # numpy RandomState takes 32-bit seeds; offsets (seed + 1,
 MAX_SPACECRAFT = 1_000_000  # simulated at once: about 2 GB of state and response at the shipped sizes
 MAX_SLOTS = 1000  # slots an episode; bounds the memory of an episode's response
 MAX_SLOT_STEPS = 100_000  # integration steps a slot; a longer slot is a typo, not a manoeuvre
-SAMPLING_RTOL = 1e-3  # telemetry's time steps may differ from regular by this part of a step (float32 clocks)
+SAMPLING_RTOL = 1e-3  # a telemetry sample may lie this part of a step off its regular time (float32 clocks)

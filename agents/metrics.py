@@ -53,6 +53,23 @@ def best_update(rows: list[dict]) -> int:
     return max(rows, key=lambda r: (r["candidate_return"], -r["update"]))["update"]
 
 
+def update_line(row: dict, total_updates: int, best_update: int, best_return: float, seconds: float) -> str:
+    """One update's line for a log, printed in place of the progress bar (``--no-progress``): its
+    rollout, its best candidate, the run's best so far and the seconds since the last line."""
+    ended = (
+        f"reward {row['mean_episode_reward']:.3f}, final F1 {row['mean_final_f1']:.3f}, "
+        f"success {row['success_rate']:.3f}"
+        if row["episodes"]
+        else "no episode ended"
+    )
+    return (
+        f"update {row['update']}/{total_updates}: {row['frames']:,} frames, {row['episodes']:,} episodes, "
+        f"{ended}, thruster cost {row['mean_thruster_cost']:.3f}; "
+        f"best candidate {row['candidate_return']:.3f} (the run's best {best_return:.3f}, update "
+        f"{best_update}); {seconds:.0f} s"
+    )
+
+
 def read_metrics(path: Path) -> list[dict]:
     """The rows of a metrics.csv ([] when there is none)."""
     if not path.exists():

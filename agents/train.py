@@ -135,7 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="whole sequences drawn afresh from the policy after every update and scored as "
         "candidates too, from their own random stream, so the training is unchanged (default %(default)s)",
     )  # fmt: skip
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--no-progress", action="store_true",
+        help="no progress bar: one line an update instead (rollout reward, F1, success, best candidate, "
+        "seconds), for the log of a run in the background",
+    )  # fmt: skip
     table = parser.add_argument_group(
         "PPO (paper Table 1, SB3 names; default: the scenario's [ppo], else Table 1)"
     )

@@ -42,6 +42,7 @@ import contextlib
 import copy
 import json
 import threading
+import time
 from pathlib import Path
 
 import torch
@@ -59,6 +60,7 @@ from agents.metrics import (
     episode_stats,
     read_metrics,
     tensorboard_writer,
+    update_line,
     write_metrics,
 )
 from agents.ppo import (
@@ -235,6 +237,7 @@ def _train(
         lost = None  # the WorkerLost of a distributed worker that failed
         with reliable_interrupt() as interrupt:  # Ctrl-C is not lost inside torch.compile
             try:
+                since = time.perf_counter()
                 for batch in collector:
                     stats = episode_stats(batch)
                     losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
@@ -261,6 +264,13 @@ def _train(
                         for key in METRICS[2:]:
                             writer.add_scalar(key, row[key], frames)
                     follower.rollout_done(frames)
+                    if not progress:  # a line an update for a log, where no bar is drawn
+                        now = time.perf_counter()
+                        line = update_line(
+                            row, total_updates, best["update"], best["eval_return"], now - since
+                        )
+                        print(line, flush=True)
+                        since = now
                     bar.set_postfix(
                         reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
                         fuel=f"{stats['mean_thruster_cost']:.3f}",

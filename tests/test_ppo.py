@@ -409,7 +409,7 @@ def tiny_args(out: Path, extra=()):
 
 
 @pytest.mark.slow
-def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path):
+def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path, capsys):
     """After update 2 the policy is wrecked (every thruster and wheel at full command at every
     slot): later evaluations fall, and the run hands back update 2's or an earlier one's sequence."""
     config = resolve_config(build_parser().parse_args(tiny_args(tmp_path, ["--total-frames", "40"])))
@@ -432,6 +432,17 @@ def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path):
     assert summary["best_candidate"] == rows[best - 1]["candidate"]
     saved = torch.load(tmp_path / "best" / "checkpoint.pt", weights_only=True)
     assert saved["update"] == best
+    # without a progress bar, a line an update: its rollout and the run's best so far
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("update ")]
+    assert len(lines) == 5
+    for k, (line, row) in enumerate(zip(lines, rows)):
+        so_far = int(np.argmax(returns[: k + 1])) + 1
+        assert line.startswith(f"update {k + 1}/5: {row['frames']} frames, {row['episodes']} episodes, ")
+        ended = f"reward {row['mean_episode_reward']:.3f}, final F1 {row['mean_final_f1']:.3f}"
+        assert (ended if row["episodes"] else "no episode ended") in line
+        assert f"best candidate {row['candidate_return']:.3f} " in line
+        assert f"(the run's best {returns[so_far - 1]:.3f}, update {so_far}); " in line
+        assert line.endswith(" s")
     sequence = json.loads((tmp_path / "best_sequence.json").read_text())
     assert sequence == json.loads((tmp_path / "best" / "best_sequence.json").read_text())
     assert min(sequence[0]["thrusters"]) < 1.0  # not the wrecked policy's full commands

@@ -233,7 +233,12 @@ def main(argv=None) -> int:
         distributed = distributed_settings(args)
         start = time.perf_counter()
         summary = train(
-            config, args.out, resume=args.resume, progress=not args.no_progress, distributed=distributed
+            config,
+            args.out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            distributed=distributed,
+            log_lines=args.no_progress,
         )
     except TrainingInterrupted as stop:
         print(f"interrupted at update {stop.update}; {stop.advice}", file=sys.stderr)

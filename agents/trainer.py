@@ -155,19 +155,28 @@ def train(
     stop_after: int | None = None,
     on_update=None,
     distributed: Distributed | None = None,
+    log_lines: bool = False,
 ) -> dict:
     """Run (or resume) the training described by ``config`` on ``config.threads`` torch threads;
     ``stop_after`` ends the run after that many updates in all (to test resuming);
     ``on_update(update, frames, actor_net)`` is called after every update and ends training when
     it returns True (benchmarks); ``distributed``: the collector workers are TorchRL's distributed
-    collector's (``agents.distributed``), which raises ``WorkerLost`` when one is lost. Returns
-    the summary."""
+    collector's (``agents.distributed``), which raises ``WorkerLost`` when one is lost;
+    ``log_lines``: one line an update on stdout (``agents.metrics.update_line``), the command's
+    ``--no-progress``. Returns the summary."""
     with torch_threads(config.threads):
-        return _train(config, out, resume, progress, stop_after, on_update, distributed)
+        return _train(config, out, resume, progress, stop_after, on_update, distributed, log_lines)
 
 
 def _train(
-    config: RunConfig, out: Path, resume: bool, progress: bool, stop_after, on_update, distributed
+    config: RunConfig,
+    out: Path,
+    resume: bool,
+    progress: bool,
+    stop_after,
+    on_update,
+    distributed,
+    log_lines: bool,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     ppo = config.ppo
@@ -264,7 +273,7 @@ def _train(
                         for key in METRICS[2:]:
                             writer.add_scalar(key, row[key], frames)
                     follower.rollout_done(frames)
-                    if not progress:  # a line an update for a log, where no bar is drawn
+                    if log_lines:
                         now = time.perf_counter()
                         line = update_line(
                             row, total_updates, best["update"], best["eval_return"], now - since

@@ -420,7 +420,7 @@ def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path, capsys):
                 net[0][-1].bias.fill_(5.0)
         return False
 
-    summary = train(config, tmp_path, progress=False, on_update=wreck)
+    summary = train(config, tmp_path, progress=False, on_update=wreck, log_lines=True)
     rows = read_metrics(tmp_path / "metrics.csv")
     returns = [r["candidate_return"] for r in rows]  # of each update's best candidate sequence
     assert all(
@@ -432,7 +432,7 @@ def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path, capsys):
     assert summary["best_candidate"] == rows[best - 1]["candidate"]
     saved = torch.load(tmp_path / "best" / "checkpoint.pt", weights_only=True)
     assert saved["update"] == best
-    # without a progress bar, a line an update: its rollout and the run's best so far
+    # log_lines (--no-progress): a line an update, its rollout and the run's best so far
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("update ")]
     assert len(lines) == 5
     for k, (line, row) in enumerate(zip(lines, rows)):

@@ -53,20 +53,31 @@ def best_update(rows: list[dict]) -> int:
     return max(rows, key=lambda r: (r["candidate_return"], -r["update"]))["update"]
 
 
-def update_line(row: dict, total_updates: int, best_update: int, best_return: float, seconds: float) -> str:
+def update_line(
+    row: dict, total_updates: int, best_update: int, best_return: float, seconds: float, left_s: float
+) -> str:
     """One update's line for a log, printed in place of the progress bar (``--no-progress``): its
-    rollout, its best candidate, the run's best so far and the seconds since the last line."""
+    rollout, its best candidate, the run's best so far, the seconds since the last line and,
+    before the last update, ``left_s`` (the time the remaining updates take at this pace)."""
     ended = (
         f"reward {row['mean_episode_reward']:.3f}, final F1 {row['mean_final_f1']:.3f}, "
         f"success {row['success_rate']:.3f}"
         if row["episodes"]
         else "no episode ended"
     )
+    left = (
+        f"{left_s / 3600:.1f} h"
+        if left_s >= 3600
+        else f"{left_s / 60:.0f} min"
+        if left_s >= 60
+        else f"{left_s:.0f} s"
+    )
     return (
         f"update {row['update']}/{total_updates}: {row['frames']:,} frames, {row['episodes']:,} episodes, "
         f"{ended}, thruster cost {row['mean_thruster_cost']:.3f}; "
         f"best candidate {row['candidate_return']:.3f} (the run's best {best_return:.3f}, update "
         f"{best_update}); {seconds:.0f} s"
+        + (f", about {left} to go" if row["update"] < total_updates else "")
     )
 
 

@@ -137,8 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument(
         "--no-progress", action="store_true",
-        help="no progress bar: one line an update instead (rollout reward, F1, success, best candidate, "
-        "seconds), for the log of a run in the background",
+        help="no progress bar: one line an update instead (rollout reward, F1, success, best candidate, time "
+        "taken and to go), for the log of a run in the background",
     )  # fmt: skip
     table = parser.add_argument_group(
         "PPO (paper Table 1, SB3 names; default: the scenario's [ppo], else Table 1)"

@@ -246,7 +246,8 @@ def _train(
         lost = None  # the WorkerLost of a distributed worker that failed
         with reliable_interrupt() as interrupt:  # Ctrl-C is not lost inside torch.compile
             try:
-                since = time.perf_counter()
+                started, first = time.perf_counter(), update  # for the lines' time to go
+                since = started
                 for batch in collector:
                     stats = episode_stats(batch)
                     losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
@@ -275,8 +276,9 @@ def _train(
                     follower.rollout_done(frames)
                     if log_lines:
                         now = time.perf_counter()
+                        left = (now - started) / (update - first) * (total_updates - update)
                         line = update_line(
-                            row, total_updates, best["update"], best["eval_return"], now - since
+                            row, total_updates, best["update"], best["eval_return"], now - since, left
                         )
                         print(line, flush=True)
                         since = now

@@ -442,7 +442,7 @@ def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path, capsys):
         assert (ended if row["episodes"] else "no episode ended") in line
         assert f"best candidate {row['candidate_return']:.3f} " in line
         assert f"(the run's best {returns[so_far - 1]:.3f}, update {so_far}); " in line
-        assert line.endswith(" s")
+        assert line.endswith(" s") if k == 4 else line.endswith(" to go")  # but after the last
     sequence = json.loads((tmp_path / "best_sequence.json").read_text())
     assert sequence == json.loads((tmp_path / "best" / "best_sequence.json").read_text())
     assert min(sequence[0]["thrusters"]) < 1.0  # not the wrecked policy's full commands

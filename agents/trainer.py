@@ -274,14 +274,6 @@ def _train(
                         for key in METRICS[2:]:
                             writer.add_scalar(key, row[key], frames)
                     follower.rollout_done(frames)
-                    if log_lines:
-                        now = time.perf_counter()
-                        left = (now - started) / (update - first) * (total_updates - update)
-                        line = update_line(
-                            row, total_updates, best["update"], best["eval_return"], now - since, left
-                        )
-                        print(line, flush=True)
-                        since = now
                     bar.set_postfix(
                         reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
                         fuel=f"{stats['mean_thruster_cost']:.3f}",
@@ -297,6 +289,14 @@ def _train(
                             best,
                         )
                         checkpointed = update
+                    if log_lines:  # after the checkpoint: a failing stdout loses no update
+                        now = time.perf_counter()
+                        left = (now - started) / (update - first) * (total_updates - update)
+                        line = update_line(
+                            row, total_updates, best["update"], best["eval_return"], now - since, left
+                        )
+                        print(line, flush=True)
+                        since = now
                     if on_update is not None and on_update(update, frames, policy_net(actor)):
                         break
             except KeyboardInterrupt:

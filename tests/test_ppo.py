@@ -19,7 +19,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from agents.checkpoint import CHECKPOINT_FORMAT, CheckpointError, load_checkpoint
 from agents.collectors import make_collector
 from agents.config import PPOConfig, make_run_config
-from agents.metrics import episode_stats, read_metrics
+from agents.metrics import episode_stats, read_metrics, update_line
 from agents.ppo import (
     make_actor,
     make_advantage,
@@ -403,6 +403,23 @@ def test_ppo_raises_the_mean_episode_reward():
     assert late > early + 0.4, (early, late, means)
 
 
+def test_an_update_line_says_the_time_to_go_in_a_readable_unit():
+    row = {"update": 3, "frames": 98304, "episodes": 3269, "mean_episode_reward": -9.2, "mean_final_f1": 0.75,
+           "success_rate": 0.025, "mean_thruster_cost": 0.117, "candidate_return": -6.14}  # fmt: skip
+    line = update_line(row, 45, 3, -6.14, 526.4, 12.2)
+    assert line == (
+        "update 3/45: 98,304 frames, 3,269 episodes, reward -9.200, final F1 0.750, success 0.025, thruster "
+        "cost 0.117; best candidate -6.140 (the run's best -6.140, update 3); 526 s, about 12 s to go"
+    )
+    assert line_end(update_line(row, 45, 3, -6.14, 526.4, 600.0)) == "about 10 min to go"
+    assert line_end(update_line(row, 45, 3, -6.14, 526.4, 42 * 526.4)) == "about 6.1 h to go"
+    assert update_line({**row, "update": 45}, 45, 3, -6.14, 526.4, 0.0).endswith("; 526 s")
+
+
+def line_end(line: str) -> str:
+    return line.rsplit(", ", 1)[1]
+
+
 def tiny_args(out: Path, extra=()):
     sizes = ["--num-envs", "2", "--total-frames", "24", "--n-steps", "4", "--batch-size", "4"]
     return [*sizes, "--n-epochs", "2", "--eval-envs", "2", "--no-progress", "--out", str(out), *extra]
@@ -437,9 +454,13 @@ def test_a_run_keeps_the_sequence_of_its_best_evaluation(tmp_path, capsys):
     assert len(lines) == 5
     for k, (line, row) in enumerate(zip(lines, rows)):
         so_far = int(np.argmax(returns[: k + 1])) + 1
-        assert line.startswith(f"update {k + 1}/5: {row['frames']} frames, {row['episodes']} episodes, ")
-        ended = f"reward {row['mean_episode_reward']:.3f}, final F1 {row['mean_final_f1']:.3f}"
-        assert (ended if row["episodes"] else "no episode ended") in line
+        assert line.startswith(f"update {k + 1}/5: {row['frames']:,} frames, {row['episodes']:,} episodes, ")
+        ended = (
+            f"reward {row['mean_episode_reward']:.3f}, final F1 {row['mean_final_f1']:.3f}, "
+            f"success {row['success_rate']:.3f}"
+        )
+        ended = ended if row["episodes"] else "no episode ended"
+        assert f"{ended}, thruster cost {row['mean_thruster_cost']:.3f}; " in line
         assert f"best candidate {row['candidate_return']:.3f} " in line
         assert f"(the run's best {returns[so_far - 1]:.3f}, update {so_far}); " in line
         assert line.endswith(" s") if k == 4 else line.endswith(" to go")  # but after the last

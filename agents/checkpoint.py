@@ -22,6 +22,9 @@ CHECKPOINT_FORMAT = 5  # 2: bounded log-std, per-update evaluation; 3: best upda
 # 5: the best sequence itself
 
 
+UNCOMPARED = {"total_frames", "manifest_digest", "scenario_digest"}
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be used: truncated, corrupted, or from another run's settings."""
 
@@ -69,26 +72,35 @@ def load_checkpoint(path: Path, config: RunConfig) -> dict:
         raise CheckpointError(
             f"{path}: unreadable or truncated checkpoint ({type(err).__name__}: {err})"
         ) from None
-    if isinstance(state, dict) and state.get("format") in range(1, CHECKPOINT_FORMAT):
+    if isinstance(state, dict) and "barycenters" in state:
+        raise CheckpointError(f"{path}: a classifier (classifier.pt), not a checkpoint of the trainer")
+    version = state.get("format") if isinstance(state, dict) else None
+    if isinstance(version, int) and not isinstance(version, bool) and 1 <= version < CHECKPOINT_FORMAT:
         raise CheckpointError(
             f"{path}: written by an earlier version of the trainer (format {state['format']}; this one "
             f"reads {CHECKPOINT_FORMAT}): start a new run, or resume it with that version"
         )
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(
-            f"{path}: not a checkpoint of this trainer "
-            f"(format {state.get('format') if isinstance(state, dict) else None})"
-        )
+    if isinstance(version, bool) or version != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a checkpoint of this trainer (format {version!r})")
     try:
         saved = RunConfig.from_dict(json.loads(state["config"])).to_dict()
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: its configuration cannot be read ({err})") from None
     wanted = config.to_dict()
-    # total_frames only says when to stop (the learning rate is constant), so a run may be extended
-    changed = sorted(k for k in wanted if k != "total_frames" and saved.get(k) != wanted[k])
+    # total_frames only says when to stop (the learning rate is constant), so a run may be extended;
+    # the files' digests are compared below, where an old checkpoint without them is let through
+    changed = sorted(k for k in wanted if k not in UNCOMPARED and saved.get(k) != wanted[k])
     if changed:
         differ = ", ".join(f"{k} {saved.get(k)!r}, now {wanted[k]!r}" for k in changed)
         raise CheckpointError(f"{path}: saved with other settings ({differ}); resume with the same flags")
+    for kind in ("scenario", "manifest"):
+        before, now = saved[f"{kind}_digest"], wanted[f"{kind}_digest"]
+        if before and before != now:
+            raise CheckpointError(
+                f"{path}: the {kind} {wanted[kind]} has changed since the run started (content digest "
+                f"{before}, now {now}): resuming would train on under other settings; restore the file, "
+                "or start a new run (--overwrite, or another --out)"
+            )
     counts = [state.get(key) for key in ("update", "frames")]
     if not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts):
         raise CheckpointError(f"{path}: damaged checkpoint (update and frames {counts} are not counts)")

@@ -156,6 +156,10 @@ class RunConfig:
     eval_draws: int = 0  # fresh sequences drawn from the policy, scored too (runs before them had none)
     n_steps_convention: str = "per environment (SB3)"
     threads: int = 1  # torch threads of each process that steps environments
+    # the content of the manifest and scenario files (vecsim.files.content_digest), so that a resume
+    # or a reader notices an edited file; empty in runs written before they were recorded
+    manifest_digest: str = ""
+    scenario_digest: str = ""
 
     @property
     def frames_per_update(self) -> int:
@@ -231,4 +235,5 @@ def make_run_config(
         seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,
         eval_envs=eval_envs, eval_candidates=eval_candidates, eval_draws=eval_draws, ppo=config,
         labelling=scenario.episode.labelling, threads=threads,
+        manifest_digest=manifest.digest, scenario_digest=scenario.digest,
     )  # fmt: skip

@@ -57,9 +57,10 @@ from tqdm import tqdm
 from agents.config import make_run_config
 from agents.evaluate import evaluate_sequence, identifying_sequence
 from agents.figures import plot_actuators, pyplot
+from agents.run_folder import RunFolder
 from vecsim.action import ActionLayout
 from vecsim.calibration import calibrate_classifier
-from vecsim.cli import UsageError, output_dir, positive_float, positive_int, seed_int, writable_dir
+from vecsim.cli import UsageError, output_dir, positive_float, positive_int, seed_int
 from vecsim.core import DeployerCore
 from vecsim.dynamics import Plant, initial_state
 from vecsim.identification import boxcar_means, relative_series
@@ -219,7 +220,8 @@ def optimise(
     return actions.detach(), first, last
 
 
-def design(args) -> dict:
+def design(args, folder: RunFolder) -> dict:
+    """The design the flags ``args`` ask for (module docstring), written into ``folder``."""
     manifest, scenario = load_manifest(args.manifest), load_scenario(args.scenario)
     max_slots = args.max_slots or manifest.simulation.max_slots
     if max_slots > manifest.simulation.max_slots:
@@ -265,18 +267,20 @@ def design(args) -> dict:
     classifier = calibrate_classifier(
         manifest, scenario, sequence, realisations=scenario.classifier.realisations
     )
-    write_outputs(args, manifest, scenario, sequence, classifier, rows)
     summary = {"candidates": len(rows), "best": pick, "best_slots_designed": rows[pick]["slots"],
                "best_eval_return": rows[pick]["eval_return"], "slots": len(sequence), **score,
                "held_out_accuracy": classifier.calibration["held_out_accuracy"], "budget_s": args.budget_s,
                "wall_s": wall, "arguments": arguments(args)}  # fmt: skip
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    with folder:  # a run that --overwrite replaces stays until every new file is written
+        write_outputs(args, manifest, scenario, sequence, classifier, rows)
+        (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 
 def arguments(args) -> dict:
     """The command's flags as ``summary.json`` records them, so that a design can be repeated."""
-    return {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items() if k != "no_progress"}
+    skip = ("no_progress", "overwrite")
+    return {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items() if k not in skip}
 
 
 def initial_actions(path, manifest: Manifest) -> torch.Tensor:
@@ -382,7 +386,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seed", type=seed_int, default=0, help="seed of the starts and the noise (default 0)"
     )
-    parser.add_argument("--out", type=output_dir, required=True, help="output folder (module docstring)")
+    parser.add_argument(
+        "--out", type=output_dir, required=True,
+        help="output folder (module docstring); one that holds files needs --overwrite",
+    )  # fmt: skip
+    parser.add_argument(
+        "--overwrite", action="store_true",
+        help="replace the run in OUT (any kind): its files stay until the new ones are all written",
+    )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -390,8 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        writable_dir(args.out, "--out")
-        summary = design(args)
+        folder = RunFolder(args.out, overwrite=args.overwrite)
+        folder.check()  # before the work: a folder that holds another run needs --overwrite
+        summary = design(args, folder)
     except (ManifestError, ScenarioError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

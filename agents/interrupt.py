@@ -1,12 +1,14 @@
-"""Ctrl-C that always reaches the training loop.
+"""Ctrl-C (and SIGTERM, what a scheduler or a container stop sends) that always reaches the
+training loop.
 
 Python raises ``KeyboardInterrupt`` wherever the main thread happens to be when SIGINT arrives.
 When that is inside a guard of the ``torch.compile``'d simulator step (checked on every call),
 torch treats the exception as a failed guard and drops it, and the run would go on as if nothing
-had been pressed. Within ``reliable_interrupt``, Ctrl-C therefore also sets
+had been pressed. Within ``reliable_interrupt``, Ctrl-C or SIGTERM therefore also sets
 ``vecsim.rollout.STOP``, on which the fused step raises ``KeyboardInterrupt`` again after the call,
-outside the guard, until the loop calls ``caught()``. Outside the main thread it does nothing
-(signal handlers live there only).
+outside the guard, until the loop calls ``caught()``. SIGTERM is handled as Ctrl-C is (the loop
+checkpoints and says how to resume), and ``signal_name`` says which arrived. Outside the main
+thread it does nothing (signal handlers live there only).
 """
 
 from __future__ import annotations
@@ -23,8 +25,11 @@ class _Pending:
 
     def __init__(self):
         self.pressed = False
+        self.signal_name = "SIGINT"
 
     def handler(self, signum, frame) -> None:
+        if not self.pressed:
+            self.signal_name = signal.Signals(signum).name
         self.pressed = True
         STOP.set()
         raise KeyboardInterrupt
@@ -37,16 +42,17 @@ class _Pending:
 
 @contextlib.contextmanager
 def reliable_interrupt():
-    """Within the block, Ctrl-C raises ``KeyboardInterrupt``, again at every fused simulator step
-    until the caller calls ``caught()`` on what this yields (module docstring); the previous
-    handler comes back afterwards."""
+    """Within the block, Ctrl-C or SIGTERM raises ``KeyboardInterrupt``, again at every fused
+    simulator step until the caller calls ``caught()`` on what this yields (module docstring); the
+    previous handlers come back afterwards."""
     state = _Pending()
     if threading.current_thread() is not threading.main_thread():
         yield state
         return
-    previous = signal.signal(signal.SIGINT, state.handler)
+    previous = {sig: signal.signal(sig, state.handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield state
     finally:
         state.caught()
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 import inspect
 import logging
-import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -19,8 +20,9 @@ from agents.checkpoint import CheckpointError
 from agents.config import FLAGS, RunConfig, flag_type, make_run_config
 from agents.distributed import Distributed, WorkerLost, default_port, tcp_port
 from agents.evaluate import candidate_name
-from agents.trainer import RUN_FILES, TrainingInterrupted, train
-from vecsim.cli import UsageError, device, output_dir, positive_float, seed_int, writable_dir
+from agents.run_folder import RunFolder
+from agents.trainer import TrainingInterrupted, train
+from vecsim.cli import UsageError, device, output_dir, positive_float, seed_int
 from vecsim.manifest import ManifestError
 from vecsim.scenario import ScenarioError
 
@@ -72,8 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
         "a finished run",
     )  # fmt: skip
     mode.add_argument(
-        "--overwrite", action="store_true", help="delete what an earlier run left in OUT and start afresh"
-    )
+        "--overwrite", action="store_true",
+        help="replace the run in OUT: its files are kept aside until the new run's first checkpoint, "
+        "and put back if the new run fails or is stopped before it",
+    )  # fmt: skip
     parser.add_argument(
         "--checkpoint-every",
         type=int,
@@ -198,57 +202,75 @@ def rollout_note(config: RunConfig, origin: str) -> str | None:
     )
 
 
-def prepare_out(out: Path, resume: bool, overwrite: bool) -> None:
-    """Refuse to train into a folder that holds files, unless resuming it or told to overwrite it;
-    with ``overwrite``, remove what a training run writes there (nothing else)."""
+def check_resume(out: Path, resume: bool) -> None:
+    """``--resume`` needs a checkpoint in ``out`` (UsageError)."""
     if resume and not (out / "checkpoint.pt").is_file():
         raise UsageError(f"--resume: {out} holds no checkpoint.pt to continue from")
-    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
-    if held and not (resume or overwrite):
-        raise UsageError(
-            f"--out {out} already holds {', '.join(held[:4])}{', ...' if len(held) > 4 else ''}: "
-            "give --resume to continue that run, --overwrite to replace it, or another --out"
-        )
-    if overwrite:
-        for name in RUN_FILES:
-            path = out / name
-            if path.is_dir():
-                shutil.rmtree(path)
-            elif path.exists():
-                path.unlink()
-    writable_dir(out, "--out")
+
+
+def kept(folder: RunFolder) -> str:
+    """What an error or a stop adds when the run that --overwrite would have replaced came back."""
+    return f"; the run that --overwrite was to replace is kept in {folder.out}" if folder.restored else ""
+
+
+class StopSignal:
+    """Until ``release``, SIGTERM stops the command as Ctrl-C does (a KeyboardInterrupt, so an
+    overwritten run is put back), and ``reason`` and ``exit_code`` say which of the two arrived."""
+
+    def __init__(self):
+        self.reason, self.exit_code = "interrupted", 130
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGTERM, self._terminate)
+
+    def _terminate(self, signum, frame) -> None:
+        self.reason, self.exit_code = "stopped by SIGTERM", 143
+        raise KeyboardInterrupt
+
+    def release(self) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGTERM, self.previous)
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
+    folder = RunFolder(args.out, overwrite=args.overwrite, resume=args.resume)
+    stopped = StopSignal()
     try:
         config = resolve_config(args)
-        prepare_out(args.out, args.resume, args.overwrite)
+        distributed = distributed_settings(args)
         note = rollout_note(
             config, "--total-frames" if args.total_frames is not None else "the scenario's ppo.total_frames"
         )
-        if note:
-            print(note, file=sys.stderr)
-        distributed = distributed_settings(args)
-        start = time.perf_counter()
-        summary = train(
-            config,
-            args.out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            distributed=distributed,
-            log_lines=args.no_progress,
-        )
+        with folder:  # an overwritten run comes back unless the new one writes a checkpoint
+            check_resume(args.out, args.resume)
+            if note:
+                print(note, file=sys.stderr)
+            start = time.perf_counter()
+            summary = train(
+                config,
+                args.out,
+                resume=args.resume,
+                progress=not args.no_progress,
+                distributed=distributed,
+                log_lines=args.no_progress,
+                on_checkpoint=folder.stand,
+            )
     except TrainingInterrupted as stop:
-        print(f"interrupted at update {stop.update}; {stop.advice}", file=sys.stderr)
-        return 130
+        print(f"{stop.reason} at update {stop.update}; {stop.advice}{kept(folder)}", file=sys.stderr)
+        return stop.exit_code
+    except KeyboardInterrupt:  # before the training loop, which has its own handlers
+        print(f"{stopped.reason} before the first update: nothing was trained{kept(folder)}", file=sys.stderr)
+        return stopped.exit_code
     except WorkerLost as lost:
         print(f"error: {lost}", file=sys.stderr)
         return 1
     except (ManifestError, ScenarioError, CheckpointError, UsageError, ValueError, OSError) as err:
-        print(f"error: {err}", file=sys.stderr)
+        print(f"error: {err}{kept(folder)}", file=sys.stderr)
         return 2
+    finally:
+        stopped.release()
     print(
         f"trained {summary['frames']} frames in {time.perf_counter() - start:.0f} s -> {args.out}\n"
         f"best sequence (update {summary['best_update']} of {summary['update']}, "

@@ -79,21 +79,18 @@ from vecsim.manifest import load_manifest
 from vecsim.scenario import load_scenario
 from vecsim.sequence import sequence_to_json
 
-RUN_FILES = (
-    "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp", "best",
-    "best_sequence.json", "classifier.pt", "reward.png", "actuators.png", "summary.json",
-)  # fmt: skip
-
-
 BEST_KEYS = {"update", "frames", "eval_return", "candidate", "actions", "networks"}  # the checkpoint's best
 
 
 class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C during training: ``update`` is the last update done, ``advice`` what resumes it."""
+    """Ctrl-C or SIGTERM during training: ``update`` is the last update done, ``advice`` what
+    resumes it, ``reason`` what stopped it, ``exit_code`` the shell's for that signal."""
 
-    def __init__(self, update: int, checkpointed: int):
+    def __init__(self, update: int, checkpointed: int, signal_name: str = "SIGINT"):
         super().__init__(update)
         self.update = update
+        self.reason = "interrupted" if signal_name == "SIGINT" else f"stopped by {signal_name}"
+        self.exit_code = 143 if signal_name == "SIGTERM" else 130
         self.advice = (
             f"--resume continues from update {checkpointed}"
             if checkpointed
@@ -156,6 +153,7 @@ def train(
     on_update=None,
     distributed: Distributed | None = None,
     log_lines: bool = False,
+    on_checkpoint=None,
 ) -> dict:
     """Run (or resume) the training described by ``config`` on ``config.threads`` torch threads;
     ``stop_after`` ends the run after that many updates in all (to test resuming);
@@ -163,9 +161,12 @@ def train(
     it returns True (benchmarks); ``distributed``: the collector workers are TorchRL's distributed
     collector's (``agents.distributed``), which raises ``WorkerLost`` when one is lost;
     ``log_lines``: one line an update on stdout (``agents.metrics.update_line``), the command's
-    ``--no-progress``. Returns the summary."""
+    ``--no-progress``; ``on_checkpoint()`` is called after each checkpoint is written (the command's
+    overwrite lets the replaced run go at the first). Returns the summary."""
     with torch_threads(config.threads):
-        return _train(config, out, resume, progress, stop_after, on_update, distributed, log_lines)
+        return _train(
+            config, out, resume, progress, stop_after, on_update, distributed, log_lines, on_checkpoint
+        )
 
 
 def _train(
@@ -177,6 +178,7 @@ def _train(
     on_update,
     distributed,
     log_lines: bool,
+    on_checkpoint,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     ppo = config.ppo
@@ -218,6 +220,12 @@ def _train(
         except ValueError as err:
             raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged running episodes ({err})") from None
         rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
+        if [r["update"] for r in rows] != list(range(1, update + 1)) or rows and rows[-1]["frames"] != frames:
+            raise CheckpointError(
+                f"{out / 'metrics.csv'} does not hold a row for every update up to {update} ({frames} "
+                f"frames) that {out / 'checkpoint.pt'} has trained ({len(rows)} rows): the run's metrics "
+                "were lost or replaced, so its summary could not be written; start a new run (--overwrite)"
+            )
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
     if best is not None:
         write_best(out, best, config)  # best/ as of the checkpoint, whatever a killed run left there
@@ -289,6 +297,8 @@ def _train(
                             best,
                         )
                         checkpointed = update
+                        if on_checkpoint is not None:
+                            on_checkpoint()
                     if log_lines:  # after the checkpoint: a failing stdout loses no update
                         now = time.perf_counter()
                         left = (now - started) / (update - first) * (total_updates - update)
@@ -320,7 +330,7 @@ def _train(
                 if writer is not None:
                     writer.close()
             if pressed:  # also when a swallowed Ctrl-C let the loop end by itself
-                raise TrainingInterrupted(update, checkpointed)
+                raise TrainingInterrupted(update, checkpointed, interrupt.signal_name)
             if lost is not None:
                 raise lost
     if update < total_updates:
@@ -364,7 +374,7 @@ def finish(config: RunConfig, out: Path, rows: list[dict], best: dict) -> dict:
     plot_actuators(sequence, evaluator.layout, out / "actuators.png", title)
     summary = {
         "finished": True,
-        "update": len(rows),
+        "update": int(rows[-1]["update"]) if rows else 0,
         "frames": int(rows[-1]["frames"]) if rows else 0,
         "best_update": best["update"],
         "best_eval_return": best["eval_return"],

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.evaluate import score_sequences
-from eval.runs import RunError, load_run
+from agents.run_folder import RunError, load_run
 from vecsim.action import thruster_about
 from vecsim.cli import input_dir, positive_float, positive_int, seed_int
 from vecsim.core import DeployerCore

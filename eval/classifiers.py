@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.run_folder import RunError, load_run
 from eval.robustness import wilson
-from eval.runs import RunError, load_run
 from vecsim.cli import UsageError, input_dir, number_list, positive_int, seed_int
 from vecsim.identification import telemetry_series
 from vecsim.inertia_estimation import classify_telemetry

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from agents.config import make_run_config
+from agents.run_folder import RunFolder
 from vecsim.calibration import calibrate_classifier
 from vecsim.cli import (
     UsageError,
@@ -25,7 +26,6 @@ from vecsim.cli import (
     positive_float,
     positive_int,
     seed_int,
-    writable_dir,
 )
 from vecsim.excitations import KINDS, excitation, nominal_on_time
 from vecsim.manifest import Manifest, ManifestError, load_manifest
@@ -36,7 +36,6 @@ from vecsim.sequence import Sequence, SequenceError, load_sequence, sequence_to_
 def write_folder(out: Path, manifest: Manifest, scenario: str, sequence: Sequence, realisations: int) -> None:
     """``out``: config.json, best_sequence.json and classifier.pt (module docstring)."""
     config = make_run_config(scenario=scenario, manifest=manifest.source)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
     (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
     classifier = calibrate_classifier(manifest, load_scenario(scenario), sequence, realisations=realisations)
@@ -65,13 +64,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--realisations", type=positive_int, default=20,
         help="noisy responses per configuration that calibrate the classifier (default 20)",
     )  # fmt: skip
-    parser.add_argument("--out", type=output_dir, required=True, help="folder to write (module docstring)")
+    parser.add_argument(
+        "--out", type=output_dir, required=True,
+        help="folder to write (module docstring); one that holds files needs --overwrite",
+    )  # fmt: skip
+    parser.add_argument(
+        "--overwrite", action="store_true",
+        help="replace the run in OUT (any kind): its files stay until the new ones are all written",
+    )  # fmt: skip
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        folder = RunFolder(args.out, overwrite=args.overwrite)
+        folder.check()
         manifest = load_manifest(args.manifest)
         if (args.kind == "file") != (args.sequence is not None):
             raise UsageError("--sequence goes with the kind file, and only with it")
@@ -83,8 +91,8 @@ def main(argv=None) -> int:
             raise UsageError(f"{args.kind} needs --slots")
         else:
             sequence = excitation(args.kind, manifest, args.slots, args.budget_s or 0.0, args.seed, args.axis)
-        writable_dir(args.out, "--out")
-        write_folder(args.out, manifest, args.scenario, sequence, args.realisations)
+        with folder:  # a run that --overwrite replaces stays until every new file is written
+            write_folder(args.out, manifest, args.scenario, sequence, args.realisations)
     except (ManifestError, ScenarioError, SequenceError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

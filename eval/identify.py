@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from eval.runs import RunError, TrainedRun, load_run
+from agents.run_folder import RunError, TrainedRun, load_run
 from vecsim.cli import (
     UsageError,
     bounded_float,

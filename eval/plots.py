@@ -27,7 +27,7 @@ import numpy as np
 
 from agents.figures import SIZE, plot_actuators, plot_reward, pyplot
 from agents.metrics import read_metrics
-from eval.runs import RunError, load_run
+from agents.run_folder import RunError, load_run
 from vecsim.action import AXES, ActionLayout
 from vecsim.calibration import sequence_responses
 from vecsim.cli import UsageError, input_dir, output_dir, positive_int, seed_int, writable_dir

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from agents.figures import pyplot
-from eval.runs import RunError, TrainedRun, load_run
+from agents.run_folder import RunError, TrainedRun, load_run
 from vecsim.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
 from vecsim.cli import UsageError, input_dir, number_list, output_dir, positive_int, writable_dir
 from vecsim.noise import scale_noise

@@ -9,7 +9,7 @@ import torch
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.config import RunConfig, make_run_config
-from eval.runs import load_run
+from agents.run_folder import load_run
 from vecsim.manifest import config_reference, load_manifest, resolve_config_path
 from vecsim.scenario import load_scenario
 

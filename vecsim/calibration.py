@@ -65,6 +65,7 @@ def calibrate_classifier(
         sequence=sequence_to_json(sequence, manifest),
         calibration={"manifest": config_reference(manifest.source),
                      "scenario": config_reference(scenario.source, "scenario"),
+                     "manifest_digest": manifest.digest, "scenario_digest": scenario.digest,
                      "stages": list(candidate_stages(scenario, manifest)), "realisations": realisations,
                      "seed": seed},
     )  # fmt: skip

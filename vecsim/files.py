@@ -9,6 +9,7 @@ mark, as spreadsheets write it, is accepted.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import tomllib
@@ -47,11 +48,31 @@ def read_toml(path: str | Path, kind: str, error: type[Exception]) -> dict:
         raise error(f"{path}: not valid TOML: {type(err).__name__}: {str(err)[:120]}") from None
 
 
+def content_digest(data) -> str:
+    """16 hex digits of the SHA-256 of ``data`` (a file's parsed tables) as canonical JSON: the same
+    for the same content, whatever its comments, spacing or key order."""
+    text = json.dumps(data, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number in strict JSON")
+
+
+def _no_repeats(pairs: list) -> dict:
+    keys = [key for key, _ in pairs]
+    repeated = sorted({key for key in keys if keys.count(key) > 1})
+    if repeated:
+        raise ValueError(f"the key {repeated[0]!r} is given twice in one object")
+    return dict(pairs)
+
+
 def read_json(path: str | Path, kind: str, error: type[Exception]):
-    """A JSON file's value."""
+    """A JSON file's value, read strictly: NaN and Infinity, which Python's json accepts but JSON
+    does not, and a key given twice in one object (JSON keeps the last silently) are refused."""
     text = read_text(path, kind, error)
     try:
-        return json.loads(text)
+        return json.loads(text, parse_constant=_no_constant, object_pairs_hook=_no_repeats)
     except json.JSONDecodeError as err:
         raise error(f"{path}: not valid JSON: {err}") from None
     except RecursionError:

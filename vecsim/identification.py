@@ -231,6 +231,8 @@ class BarycenterClassifier:
 
     @classmethod
     def _from_dict(cls, data) -> BarycenterClassifier:
+        if isinstance(data, dict) and {"actor", "critic"} <= data.keys():
+            raise ValueError("it is a training checkpoint (checkpoint.pt), not a classifier")
         if (
             not isinstance(data, dict)
             or isinstance(data.get("format"), bool)
@@ -268,6 +270,9 @@ class BarycenterClassifier:
             raise ValueError(f"gamma must be at most {MAX_GAMMA:g}, got {numbers['gamma']!r}")
         old = ("manifest", "scenario", "stages", "held_out_accuracy", "realisations", "seed")
         calibration = dict(data.get("calibration") or {k: data[k] for k in old if k in data})
+        for key in ("manifest_digest", "scenario_digest"):
+            if not isinstance(calibration.get(key, ""), str):
+                raise ValueError(f"calibration {key} must be a string, got {calibration[key]!r}")
         for key, low, high in (("realisations", 1, 10_000), ("seed", 0, MAX_SEED)):
             value = calibration.get(key, low)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:

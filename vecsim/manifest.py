@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vecsim.files import as_number, check_table, read_toml
+from vecsim.files import as_number, check_table, content_digest, read_toml
 from vecsim.limits import MAX_MAGNITUDE, MAX_SLOT_STEPS, MAX_SLOTS
 from vecsim.massprops import (
     Box,
@@ -194,6 +194,7 @@ class Manifest:
     gyro: Gyro
     noise: Noise
     simulation: Simulation
+    digest: str = ""  # of the tables it was parsed from (vecsim.files.content_digest)
 
     @property
     def n_thrusters(self) -> int:
@@ -416,6 +417,7 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
         gyro=Gyro(**gyro),
         noise=Noise(**sections["noise"]),
         simulation=Simulation(**sim),
+        digest=content_digest(data),
     )
 
 

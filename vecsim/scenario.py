@@ -13,7 +13,7 @@ from dataclasses import MISSING, dataclass, fields
 from importlib import resources
 from pathlib import Path
 
-from vecsim.files import check_table, read_toml, typed_value
+from vecsim.files import check_table, content_digest, read_toml, typed_value
 from vecsim.limits import MAX_GAMMA
 
 
@@ -74,6 +74,7 @@ class Scenario:
     episode: Episode
     classifier: Classifier
     ppo: dict  # the [ppo] table as read: key -> number (agents.config checks it)
+    digest: str = ""  # of the tables it was parsed from (vecsim.files.content_digest)
 
 
 SECTIONS = {"reward": Reward, "episode": Episode, "classifier": Classifier}
@@ -150,6 +151,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         description=str(data.get("description", "")),
         source=source,
         ppo=_ppo_table(source, data.get("ppo", {})),
+        digest=content_digest(data),
         **parts,
     )
 

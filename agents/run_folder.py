@@ -1,0 +1,290 @@
+"""A run's folder: written without losing the run it replaces, read with a check that its parts
+belong together.
+
+**Writing** (``RunFolder``, used by ``agents.train``, ``agents.design`` and ``eval.excitations``).
+A folder that already holds files is written only with ``--resume`` (a training continues it) or
+``--overwrite``. An overwrite keeps the old run until the new one stands: every file or folder a
+run writes (``RUN_FILES``) is moved aside into ``OUT/.old-run`` before the new run starts, and is
+deleted only once the new run stands (a training: its first checkpoint; the other commands: all
+their files written). On any failure or Ctrl-C before that, the new files are removed and the old
+ones put back. Each step is a rename inside the folder, and the aside folder's name says which
+step was under way, so that a kill at any point is undone the next time a command opens the
+folder (``recover``):
+
+    .old-run.moving      the old files were being moved aside: move them back
+    .old-run             the new run never stood: remove its files, move the old ones back
+    .old-run.restoring   the new run's files are removed: move the old ones back
+    .old-run.discarding  the new run stands: delete the old one
+
+A symbolic link among the run's files is moved and removed as a link (what it points to is never
+touched); what cannot be moved is refused by its path before anything is moved.
+
+**Reading** (``load_run``): ``config.json`` (the run's manifest and scenario), ``best_sequence.json``
+and ``classifier.pt``, checked to belong together: the classifier was calibrated for this sequence,
+on the content of the manifest and scenario that config.json names (their digests, not only their
+names), for the candidate configurations they give. Every problem is a ``RunError`` naming the
+folder and the file.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from agents.config import RunConfig
+from vecsim.cli import UsageError, writable_dir
+from vecsim.files import read_json
+from vecsim.identification import BarycenterClassifier, ClassifierError
+from vecsim.manifest import Manifest, ManifestError, config_reference, load_manifest
+from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
+from vecsim.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
+
+RUN_FILES = (  # everything a command writes into a run folder (training, design, excitation)
+    "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp", "best",
+    "best_sequence.json", "classifier.pt", "reward.png", "actuators.png", "summary.json",
+    "design.csv", "objective.png",
+)  # fmt: skip
+ASIDE = ".old-run"
+MOVING, RESTORING, DISCARDING = f"{ASIDE}.moving", f"{ASIDE}.restoring", f"{ASIDE}.discarding"
+STEPS = (MOVING, ASIDE, RESTORING, DISCARDING)
+
+
+class RunError(ValueError):
+    """A run folder that cannot be used; the message names the folder and the file."""
+
+
+# ------------------------------------------------------------------------------------ writing
+def _entries(folder: Path, names=RUN_FILES) -> list[str]:
+    """Those of ``names`` present in ``folder`` (a dangling link counts)."""
+    return [name for name in names if os.path.lexists(folder / name)]
+
+
+def _real_dir(path: Path) -> bool:
+    return path.is_dir() and not path.is_symlink()
+
+
+def _remove(path: Path) -> None:
+    """Delete a file, a link (not what it points to) or a folder tree."""
+    if _real_dir(path):
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+def _move_all(source: Path, target: Path, names: list[str]) -> None:
+    """Rename each of ``names`` from ``source`` into ``target``; never over an existing entry."""
+    for name in names:
+        if os.path.lexists(target / name):
+            raise UsageError(
+                f"{target / name} and {source / name} both exist: move one away by hand (nothing was deleted)"
+            )
+        os.rename(source / name, target / name)
+
+
+def _check_removable(out: Path, names: list[str]) -> None:
+    """Refuse (UsageError, by path) what an overwrite could not move aside and later delete."""
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UsageError(f"--overwrite: cannot replace the files of {out} (no write permission on it)")
+    for name in names:
+        path = out / name
+        if not _real_dir(path):
+            continue  # a file or a link: renaming and unlinking need only the folder's permission
+        for folder, _, _ in os.walk(path):
+            if not os.access(folder, os.W_OK | os.X_OK):
+                raise UsageError(f"--overwrite: cannot remove {folder} (not writable): nothing changed")
+
+
+def recover(out: Path) -> str | None:
+    """Finish or undo what an overwrite killed halfway left in ``out`` (module docstring); a
+    note for the user when an earlier run was put back, else None."""
+    for step in STEPS:
+        path = out / step
+        if os.path.lexists(path) and not _real_dir(path):
+            raise UsageError(f"{path} is not a folder this tool made: move it away, then run again")
+    if (out / DISCARDING).exists():
+        shutil.rmtree(out / DISCARDING)
+    restored = False
+    if (out / MOVING).exists():  # the old files are split between out and the aside folder
+        _move_all(out / MOVING, out, sorted(os.listdir(out / MOVING)))
+        (out / MOVING).rmdir()
+        restored = True
+    if (out / ASIDE).exists():  # every run file in out is the new run's, which never stood
+        for name in _entries(out):
+            _remove(out / name)
+        os.rename(out / ASIDE, out / RESTORING)
+    if (out / RESTORING).exists():
+        _move_all(out / RESTORING, out, sorted(os.listdir(out / RESTORING)))
+        (out / RESTORING).rmdir()
+        restored = True
+    if restored:
+        return f"note: {out}: put back the run that an interrupted --overwrite had moved aside"
+    return None
+
+
+class RunFolder:
+    """The output folder of a command that writes a run (module docstring), as a context:
+
+        with RunFolder(out, overwrite=args.overwrite) as folder:
+            ...write the run's files...
+            folder.stand()   # optional: the new run stands from here on (a training's first checkpoint)
+
+    Leaving the block normally makes the new run stand; an exception removes its files and puts
+    the old run back (``restored`` then says so), and propagates. ``resume``: the folder's run is
+    continued, nothing is moved. ``note``: what ``recover`` said on opening, or None."""
+
+    def __init__(self, out: Path, *, overwrite: bool = False, resume: bool = False, flag: str = "--out"):
+        self.out, self.overwrite, self.resume, self.flag = Path(out), overwrite, resume, flag
+        self.aside = False  # the old run's files lie in OUT/.old-run
+        self.restored = False
+        self.note = None
+
+    def check(self) -> None:
+        """Refuse (UsageError) a folder that holds files without --resume or --overwrite, after
+        undoing what an overwrite killed halfway left there; a command with long work before it
+        writes calls this first, so that the refusal comes before the work."""
+        out = self.out
+        if out.is_dir() and self.note is None:
+            self.note = recover(out)
+            if self.note:
+                print(self.note, file=sys.stderr)
+        held = sorted(os.listdir(out)) if out.is_dir() else []
+        if held and not (self.resume or self.overwrite):
+            more = ", ..." if len(held) > 4 else ""
+            resume = "--resume to continue that run, " if self._resumable() else ""
+            raise UsageError(
+                f"{self.flag} {out} already holds {', '.join(held[:4])}{more}: give {resume}--overwrite "
+                f"to replace it, or another {self.flag}"
+            )
+
+    def __enter__(self) -> RunFolder:
+        out = self.out
+        self.check()
+        writable_dir(out, self.flag)
+        old = _entries(out) if self.overwrite else []
+        if old:
+            _check_removable(out, old)
+            (out / MOVING).mkdir()
+            try:
+                _move_all(out, out / MOVING, old)
+            except OSError as err:
+                moved = sorted(os.listdir(out / MOVING))
+                _move_all(out / MOVING, out, moved)
+                (out / MOVING).rmdir()
+                raise UsageError(
+                    f"--overwrite: cannot move {err.filename} aside ({err.strerror}); nothing was changed"
+                ) from None
+            os.rename(out / MOVING, out / ASIDE)
+            self.aside = True
+        return self
+
+    def _resumable(self) -> bool:
+        return self.flag == "--out" and (self.out / "checkpoint.pt").is_file()
+
+    def stand(self) -> None:
+        """The new run stands: delete the old one (a failure to delete is reported, not raised)."""
+        if not self.aside:
+            return
+        os.rename(self.out / ASIDE, self.out / DISCARDING)
+        self.aside = False
+        try:
+            shutil.rmtree(self.out / DISCARDING)
+        except OSError as err:
+            print(
+                f"warning: the replaced run's files are left in {self.out / DISCARDING} ({err.strerror}); "
+                "delete them by hand",
+                file=sys.stderr,
+            )
+
+    def __exit__(self, kind, error, traceback) -> bool:
+        if self.aside:
+            if kind is None:
+                self.stand()
+            else:  # the new run never stood: the old one comes back
+                for name in _entries(self.out):
+                    _remove(self.out / name)
+                os.rename(self.out / ASIDE, self.out / RESTORING)
+                _move_all(self.out / RESTORING, self.out, sorted(os.listdir(self.out / RESTORING)))
+                (self.out / RESTORING).rmdir()
+                self.aside, self.restored = False, True
+        return False
+
+
+# ------------------------------------------------------------------------------------ reading
+@dataclass(frozen=True)
+class TrainedRun:
+    folder: Path
+    config: RunConfig
+    manifest: Manifest
+    scenario: Scenario
+    sequence: Sequence
+    classifier: BarycenterClassifier | None  # None when the caller did not need classifier.pt
+
+
+def load_run(folder: Path, need=("config.json", "classifier.pt", "best_sequence.json")) -> TrainedRun:
+    """The run in ``folder`` (module docstring); ``need`` lists the files the caller cannot do without."""
+    folder = Path(folder)
+    missing = [name for name in need if not (folder / name).is_file()]
+    if missing:
+        aside = next((folder / s for s in (MOVING, ASIDE, RESTORING) if os.path.lexists(folder / s)), None)
+        hint = (
+            f" ({aside} holds the run that an interrupted --overwrite moved aside: the next command that "
+            "writes this folder puts it back)"
+            if aside
+            else ""
+        )
+        raise RunError(f"{folder} lacks {missing}: not the folder of a finished training run{hint}")
+    try:
+        config = RunConfig.from_dict(read_json(folder / "config.json", "run configuration", RunError))
+    except (TypeError, ValueError) as err:
+        raise RunError(f"{folder / 'config.json'}: not a run configuration of this tool ({err})") from None
+    if not isinstance(config.manifest, str) or not isinstance(config.scenario, str):
+        raise RunError(f"{folder / 'config.json'}: manifest and scenario must be file names")
+    try:
+        manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
+        sequence = load_sequence(folder / "best_sequence.json", manifest)
+        classifier = BarycenterClassifier.load(folder / "classifier.pt") if "classifier.pt" in need else None
+        expected = [manifest.configuration(s).name for s in candidate_stages(scenario, manifest)]
+    except (ManifestError, ScenarioError, SequenceError, ClassifierError) as err:
+        raise RunError(f"{folder}: {err}") from None
+    for kind, loaded, recorded in (("manifest", manifest, config.manifest_digest),
+                                   ("scenario", scenario, config.scenario_digest)):  # fmt: skip
+        if recorded and recorded != loaded.digest:
+            raise RunError(
+                f"{folder / 'config.json'} records a {kind} of content digest {recorded}, but "
+                f"{loaded.source} now has {loaded.digest}: it was edited since the run was made, or "
+                "config.json is another run's; not the files of one run"
+            )
+    if classifier is not None:
+        _check_classifier(folder, classifier, manifest, scenario, sequence, expected)
+    return TrainedRun(folder, config, manifest, scenario, sequence, classifier)
+
+
+def _check_classifier(folder, classifier, manifest, scenario, sequence, expected) -> None:
+    """The classifier was made for this run's sequence, manifest, scenario and configurations."""
+    if classifier.sequence and classifier.sequence != sequence_to_json(sequence, manifest):
+        raise RunError(
+            f"{folder / 'best_sequence.json'} is not the sequence that {folder / 'classifier.pt'} was "
+            "calibrated for: not the files of one run"
+        )
+    made = classifier.calibration
+    named = config_reference(scenario.source, "scenario")
+    if made.get("scenario") is not None and config_reference(made["scenario"], "scenario") != named:
+        raise RunError(
+            f"{folder / 'classifier.pt'} was calibrated with the scenario {made['scenario']}, but "
+            f"config.json names {scenario.source}: not the files of one run"
+        )
+    for kind, loaded in (("manifest", manifest), ("scenario", scenario)):
+        digest = made.get(f"{kind}_digest")  # classifiers made before digests were recorded have none
+        if digest is not None and digest != loaded.digest:
+            raise RunError(
+                f"{folder / 'classifier.pt'} was calibrated on a {kind} of other content (digest {digest}) "
+                f"than config.json's {loaded.source} ({loaded.digest}): not the files of one run"
+            )
+    if classifier.configurations != expected:
+        raise RunError(
+            f"{folder / 'classifier.pt'} identifies {classifier.configurations}, but config.json's manifest "
+            f"{manifest.source} and scenario give the configurations {expected}: not the files of one run"
+        )

@@ -1,0 +1,210 @@
+"""A run's folder loses nothing: an overwrite keeps the old run until the new one stands, a kill
+at any step is undone by the next command, and a run whose parts do not belong together is
+refused by name."""
+
+import os
+import shutil
+import signal
+from pathlib import Path
+
+import pytest
+import torch
+
+import agents.trainer
+from agents.run_folder import ASIDE, DISCARDING, MOVING, RESTORING, RunError, RunFolder, load_run, recover
+from agents.train import main as train
+from eval.excitations import main as excite
+from tests.test_bad_input import TRAIN, checksum, run_command
+from vecsim.cli import UsageError
+from vecsim.manifest import resolve_config_path
+
+
+@pytest.fixture
+def elsewhere(tmp_path_factory):
+    return tmp_path_factory.mktemp("elsewhere")
+
+
+@pytest.fixture
+def old_run(run_dir, elsewhere):
+    """The conftest run folder with a checkpoint-like file, a ``best/`` that is a link to a folder
+    elsewhere (which must never be touched) and a file of the user's own."""
+    (run_dir / "checkpoint.pt").write_bytes(b"the old run's checkpoint")
+    target = elsewhere
+    (target / "keep.txt").write_text("not the run's")
+    (run_dir / "best").symlink_to(target, target_is_directory=True)
+    (run_dir / "notes.txt").write_text("the user's own notes")
+    return run_dir
+
+
+def test_a_folder_that_holds_files_needs_overwrite(old_run):
+    before = checksum(old_run)
+    with pytest.raises(UsageError, match="already holds .*give --resume to continue that run, --overwrite"):
+        with RunFolder(old_run):
+            pytest.fail("never entered")
+    assert checksum(old_run) == before
+
+
+def test_a_failing_overwrite_puts_the_old_run_back_link_included(old_run, elsewhere):
+    before, outside = checksum(old_run), checksum(elsewhere)
+    folder = RunFolder(old_run, overwrite=True)
+    with pytest.raises(ValueError, match="Y contain NaN"):
+        with folder:
+            assert not (old_run / "classifier.pt").exists() and (old_run / ASIDE / "classifier.pt").exists()
+            (old_run / "config.json").write_text("the new run's")
+            (old_run / "tb").mkdir()
+            raise ValueError("Y contain NaN or infinite values")
+    assert folder.restored and checksum(old_run) == before and (old_run / "best").is_symlink()
+    assert checksum(elsewhere) == outside
+
+
+def test_an_overwrite_that_stands_removes_the_old_run_and_nothing_else(old_run, elsewhere):
+    with RunFolder(old_run, overwrite=True) as folder:
+        (old_run / "config.json").write_text("new")
+        folder.stand()
+        assert not os.path.lexists(old_run / ASIDE) and not os.path.lexists(old_run / DISCARDING)
+        (old_run / "summary.json").write_text("new")
+    assert sorted(os.listdir(old_run)) == ["config.json", "notes.txt", "summary.json"]
+    assert (elsewhere / "keep.txt").read_text() == "not the run's"  # the link's target stays
+
+
+@pytest.mark.parametrize("step", [MOVING, ASIDE, RESTORING, DISCARDING])
+def test_a_kill_at_any_step_of_an_overwrite_is_undone_by_the_next_command(old_run, step):
+    """The folder as a kill at each step leaves it; recover() brings back the old run, or, once the
+    new one stood, deletes the old."""
+    old = checksum(old_run)
+    aside = old_run / step
+    aside.mkdir()
+    if step == MOVING:  # killed halfway through moving the old files aside
+        for name in ("classifier.pt", "best"):
+            os.rename(old_run / name, aside / name)
+    elif step in (ASIDE, RESTORING):
+        for name in ("config.json", "best_sequence.json", "classifier.pt", "metrics.csv", "checkpoint.pt",
+                     "best"):
+            os.rename(old_run / name, aside / name)
+        if step == ASIDE:  # the new run's first files, which never stood
+            (old_run / "config.json").write_text("the new run's")
+            (old_run / "tb").mkdir()
+    else:  # the new run stood; killed while the old one was deleted
+        (aside / "classifier.pt").write_text("the replaced run's")
+    note = recover(old_run)
+    if step == DISCARDING:
+        assert note is None and not aside.exists() and checksum(old_run) == old
+    else:
+        assert "put back the run that an interrupted --overwrite had moved aside" in note
+        assert checksum(old_run) == old
+
+
+def test_a_step_name_that_is_not_a_folder_of_ours_is_refused(old_run):
+    (old_run / ASIDE).write_text("planted")
+    with pytest.raises(UsageError, match=r"\.old-run is not a folder this tool made"):
+        RunFolder(old_run, overwrite=True).check()
+
+
+def test_what_cannot_be_moved_aside_is_refused_before_anything_moves(old_run, monkeypatch):
+    before, real = checksum(old_run), os.rename
+
+    def refuse(source, target):
+        if Path(source).name == "metrics.csv":
+            raise PermissionError(13, "Permission denied", str(source))
+        real(source, target)
+
+    monkeypatch.setattr(os, "rename", refuse)
+    with pytest.raises(UsageError, match=r"cannot move .*metrics.csv aside \(Permission denied\); nothing"):
+        with RunFolder(old_run, overwrite=True):
+            pytest.fail("never entered")
+    assert checksum(old_run) == before
+
+
+def test_training_overwrite_that_fails_in_its_first_update_keeps_the_old_run(old_run, monkeypatch):
+    """The failure of the report: a scenario that only fails once training has started (here the
+    candidates' scoring raises what scikit-learn raised on a subnormal gamma)."""
+    before = checksum(old_run)
+
+    def fail(*args, **kwargs):
+        raise ValueError("Input Y contain NaN or infinite values")
+
+    monkeypatch.setattr(agents.trainer, "score_candidates", fail)
+    code, _, err = run_command(train, [*TRAIN, "--out", str(old_run), "--overwrite"])
+    assert code == 2 and "Y contain NaN" in err and "is kept in" in err and "Traceback" not in err, err
+    assert checksum(old_run) == before
+
+
+def test_training_overwrite_stopped_before_its_first_checkpoint_keeps_the_old_run(old_run, monkeypatch):
+    before = checksum(old_run)
+
+    def press(*args, **kwargs):
+        signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(agents.trainer, "score_candidates", press)
+    code, _, err = run_command(train, [*TRAIN, "--out", str(old_run), "--overwrite"])
+    assert code == 130 and "no checkpoint was written yet" in err and "is kept in" in err, err
+    assert checksum(old_run) == before
+
+
+def test_sigterm_stops_training_as_ctrl_c_does(tmp_path, monkeypatch):
+    """SIGTERM after the first checkpoint: exit status 143, and the message says how to resume."""
+    real = agents.trainer.update_line
+
+    def line_then_terminate(*args, **kwargs):  # the update's line comes after its checkpoint
+        signal.raise_signal(signal.SIGTERM)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(agents.trainer, "update_line", line_then_terminate)
+    out = tmp_path / "run"
+    code, _, err = run_command(train, [*TRAIN, "--total-frames", "32", "--out", str(out)])
+    assert code == 143 and "stopped by SIGTERM at update 1; --resume continues from update 1" in err, err
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the command's handlers are gone
+
+
+def test_a_resume_refuses_what_no_longer_belongs_to_its_run(tmp_path):
+    """A scenario file edited since the run started, or a metrics.csv that lost rows."""
+    scenario = tmp_path / "mine.toml"
+    shutil.copy(resolve_config_path("scenarios/speed"), scenario)
+    out = tmp_path / "run"
+    assert run_command(train, [*TRAIN, "--scenario", str(scenario), "--out", str(out)])[0] == 0
+    before = checksum(out)
+    scenario.write_text(scenario.read_text().replace("a1 = 0.1 ", "a1 = 0.9 "))
+    code, _, err = run_command(
+        train, [*TRAIN, "--scenario", str(scenario), "--out", str(out), "--resume", "--total-frames", "16"]
+    )
+    assert code == 2 and f"the scenario {scenario} has changed since the run started" in err, err
+    assert checksum(out) == before
+    scenario.write_text(scenario.read_text().replace("a1 = 0.9 ", "a1 = 0.1 ") + "\n# a comment\n")
+    (out / "metrics.csv").unlink()  # a comment changes no content; a lost metrics file is refused
+    before = checksum(out)
+    code, _, err = run_command(
+        train, [*TRAIN, "--scenario", str(scenario), "--out", str(out), "--resume", "--total-frames", "16"]
+    )
+    assert code == 2 and "metrics.csv does not hold a row for every update up to 1 (8 frames)" in err, err
+    assert checksum(out) == before  # no summary that says otherwise
+
+
+def test_excitation_over_a_trained_run_needs_overwrite_and_keeps_it_on_failure(old_run):
+    before = checksum(old_run)
+    args = ["pitch", "--slots", "1", "--budget-s", "5", "--realisations", "2", "--out", str(old_run)]
+    code, _, err = run_command(excite, args)
+    assert code == 2 and "already holds" in err and "--overwrite" in err and checksum(old_run) == before
+    code, _, err = run_command(excite, [*args, "--overwrite", "--scenario", "nowhere"])
+    assert code == 2 and "unknown scenario 'nowhere'" in err and checksum(old_run) == before
+    code, out, err = run_command(excite, [*args, "--overwrite"])
+    assert code == 0, err
+    assert load_run(old_run).sequence.actions.shape[0] == 1 and (old_run / "notes.txt").exists()
+    assert not (old_run / "checkpoint.pt").exists() and not os.path.lexists(old_run / "best")
+
+
+def test_a_classifier_of_another_manifest_with_the_same_names_is_refused(run_dir, tmp_path):
+    """Other payload masses, the same configuration names: the classifier's recorded manifest
+    content differs from config.json's."""
+    state = torch.load(run_dir / "classifier.pt", weights_only=True)
+    state["calibration"]["manifest_digest"] = "0123456789abcdef"
+    torch.save(state, run_dir / "classifier.pt")
+    with pytest.raises(RunError, match="calibrated on a manifest of other content"):
+        load_run(run_dir)
+
+
+def test_a_classifier_in_place_of_a_checkpoint_is_named_so(run_dir, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    shutil.copy(run_dir / "classifier.pt", out / "checkpoint.pt")
+    code, _, err = run_command(train, [*TRAIN, "--out", str(out), "--resume"])
+    assert code == 2 and "a classifier (classifier.pt), not a checkpoint" in err, err

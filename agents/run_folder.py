@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents.config import RunConfig
+from agents.metrics import read_metrics
 from vecsim.cli import UsageError, writable_dir
 from vecsim.files import read_json
 from vecsim.identification import BarycenterClassifier, ClassifierError
@@ -259,7 +260,24 @@ def load_run(folder: Path, need=("config.json", "classifier.pt", "best_sequence.
             )
     if classifier is not None:
         _check_classifier(folder, classifier, manifest, scenario, sequence, expected)
+    _check_metrics(folder, config)
     return TrainedRun(folder, config, manifest, scenario, sequence, classifier)
+
+
+def _check_metrics(folder: Path, config: RunConfig) -> None:
+    """metrics.csv, where there is one, is this run's: a row for each update 1, 2, ... at the
+    frames that config.json's rollout gives (another run's metrics, or lost rows, are refused)."""
+    try:
+        rows = read_metrics(folder / "metrics.csv")
+    except ValueError as err:
+        raise RunError(str(err)) from None
+    for k, row in enumerate(rows, start=1):
+        if row["update"] != k or row["frames"] != k * config.frames_per_update:
+            raise RunError(
+                f"{folder / 'metrics.csv'}: row {k} is update {row['update']} at {row['frames']} frames, but "
+                f"config.json's run collects {config.frames_per_update} frames an update: not the files of "
+                "one run"
+            )
 
 
 def _check_classifier(folder, classifier, manifest, scenario, sequence, expected) -> None:

@@ -33,12 +33,11 @@ those same responses (``vecsim.identification.open_set_threshold``), at least 2 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import sys
 import zipfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -54,11 +53,11 @@ from vecsim.cli import (
     positive_float,
     writable_dir,
 )
-from vecsim.files import read_text
+from vecsim.files import read_csv_columns
 from vecsim.identification import BarycenterClassifier, ClassifierError, TelemetryError, telemetry_series
 from vecsim.inertia_estimation import PARAMETERS, classify_telemetry, inertia_parameters
-from vecsim.limits import MAX_GAMMA
-from vecsim.manifest import ManifestError, load_manifest
+from vecsim.limits import MAX_GAMMA, MAX_GYRO_RATE, MIN_GAMMA, RATE_SCALE_RANGE
+from vecsim.manifest import ManifestError, load_manifest, reachable_rate
 from vecsim.multiple_model import classify_by_likelihood
 from vecsim.scenario import load_scenario
 from vecsim.sequence import SequenceError, parse_sequence
@@ -94,23 +93,13 @@ def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    text = read_text(path, "telemetry CSV", TelemetryError)
-    reader = csv.DictReader(io.StringIO(text, newline=""))
-    missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+    columns = read_csv_columns(path, "telemetry CSV", TelemetryError)
+    missing = [c for c in COLUMNS if c not in columns]
     if missing:
         raise TelemetryError(f"{path}: missing column(s) {missing}; the header must be t,wx,wy,wz")
-    rows = []
-    try:
-        for line, row in enumerate(reader, start=2):
-            try:
-                rows.append([float(row[c]) for c in COLUMNS])
-            except (TypeError, ValueError):
-                raise TelemetryError(f"{path}: line {line}: not a number in {str(row)[:200]}") from None
-    except csv.Error as err:
-        raise TelemetryError(f"{path}: not a CSV of telemetry ({err})") from None
-    if not rows:
+    if not columns["t"]:
         raise TelemetryError(f"{path}: no samples")
-    array = np.array(rows)
+    array = np.column_stack([columns[c] for c in COLUMNS])  # C order, as the npz reader gives
     return array[:, 0], array[None, :, 1:]
 
 
@@ -127,15 +116,12 @@ def read_wheel_speeds(path: Path, wheels: int) -> np.ndarray:
         speeds = np.asarray(data["wheel_speed"], dtype=float)
         speeds = speeds[None] if speeds.ndim == 2 else speeds
     else:
-        reader = csv.DictReader(io.StringIO(read_text(path, "telemetry CSV", TelemetryError), newline=""))
+        columns = read_csv_columns(path, "telemetry CSV", TelemetryError)
         names = [f"wheel{m + 1}" for m in range(wheels)]
-        missing = [c for c in names if c not in (reader.fieldnames or [])]
+        missing = [c for c in names if c not in columns]
         if missing:
             raise TelemetryError(f"{path}: --method lsq needs the wheel speeds: missing column(s) {missing}")
-        try:
-            speeds = np.array([[float(row[c]) for c in names] for row in reader])[None]
-        except (TypeError, ValueError):
-            raise TelemetryError(f"{path}: a wheel speed is not a number") from None
+        speeds = np.column_stack([columns[c] for c in names])[None]
     if speeds.ndim != 3 or speeds.shape[-1] != wheels:
         raise TelemetryError(
             f"{path}: wheel speeds of shape {speeds.shape}, the manifest has {wheels} wheels"
@@ -168,11 +154,35 @@ def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise TelemetryError(
             f"{path}: NaN or infinite value at sample {int(bad[0][-1])} (t = {t[bad[0][-1]]})"
         )
+    check_rates(path, t, rates, MAX_GYRO_RATE, "above the measurement range of spacecraft rate gyros")
     steps = np.diff(t)
     if len(steps) and (steps <= 0).any():
         k = int(np.argmax(steps <= 0)) + 1
         raise TelemetryError(f"{path}: time is not increasing at sample {k} (t = {t[k - 1]} then {t[k]})")
     return t, rates
+
+
+def check_rates(path, t: np.ndarray, rates: np.ndarray, bound: float, why: str) -> None:
+    """Refuse (TelemetryError) rates (R, T, 3) rad/s of which a component exceeds ``bound``."""
+    over = np.argwhere(np.abs(rates) > bound)
+    if len(over):
+        r, k, axis = (int(i) for i in over[0])
+        raise TelemetryError(
+            f"{path}: rate {rates[r, k, axis]:.6g} rad/s about {'xyz'[axis]} at t = {t[k]:g} s is beyond "
+            f"{bound:.3g} rad/s, {why}: not a recording of this deployer in rad/s"
+        )
+
+
+def recording_manifest(run: TrainedRun | None, classifier: BarycenterClassifier):
+    """The manifest the telemetry should come from: the run's, or the one the classifier was
+    calibrated on where it still loads; None for a classifier fitted from telemetry alone."""
+    if run is not None:
+        return run.manifest
+    source = classifier.calibration.get("manifest")
+    try:
+        return load_manifest(source) if isinstance(source, str) else None
+    except ManifestError:
+        return None
 
 
 MIN_RESPONSES = 2  # per configuration, for ``fit``: one response has no spread to widen the threshold by
@@ -184,6 +194,11 @@ def fit(args) -> int:
         raise TelemetryError(f"{len(args.telemetry)} telemetry files but {len(args.labels)} labels")
     if not all(label.strip() for label in args.labels):
         raise UsageError(f"--labels: a configuration name must not be empty, got {args.labels}")
+    odd = [label for label in args.labels if len(label) > 100 or not label.isprintable()]
+    if odd:
+        raise UsageError(
+            f"--labels: a configuration name is printable text of at most 100 characters, got {odd[0]!r}"
+        )
     samples = args.duration * args.sample_hz
     if abs(samples - round(samples)) > 1e-9 * max(1.0, samples) or round(samples) < 1:
         raise UsageError(
@@ -208,9 +223,21 @@ def fit(args) -> int:
         raise TelemetryError(f"all telemetry must give series of one length, got {sorted(lengths)}")
     X = torch.cat([s for parts in groups.values() for s in parts])
     y = [label for label, parts in groups.items() for s in parts for _ in range(len(s))]
-    classifier = BarycenterClassifier.fit(
-        X, y, gamma=args.gamma, sample_hz=args.sample_hz, rate_scale=args.rate_scale, duration=args.duration
-    )
+    try:
+        classifier = BarycenterClassifier.fit(
+            X, y, gamma=args.gamma, sample_hz=args.sample_hz, rate_scale=args.rate_scale,
+            duration=args.duration,
+        )  # fmt: skip
+    except ValueError as err:
+        raise TelemetryError(f"--telemetry: {err}") from None
+    fewest = min(Counter(y).values())
+    if fewest < 20:  # a fresh response passes the largest of n exchangeable ones with probability 1/(n + 1)
+        print(
+            f"note: the threshold comes from {fewest} responses of a configuration: a fresh response of the "
+            f"right configuration lies beyond the largest of them with probability 1/{fewest + 1} before the "
+            "widening, and may be answered unknown; 20 or more responses of each make that rarer",
+            file=sys.stderr,
+        )
     writable_dir(args.out.parent, "--out")
     classifier.save(args.out)
     print(f"classifier of {len(groups)} configurations ({', '.join(groups)}), threshold "
@@ -296,9 +323,9 @@ def build_parser() -> argparse.ArgumentParser:
     trained = load_scenario("speed").classifier  # the defaults are the training's
     p.add_argument(
         "--gamma",
-        type=bounded_float(MAX_GAMMA),
+        type=bounded_float(MAX_GAMMA, MIN_GAMMA),
         default=trained.gamma,
-        help="soft-DTW gamma (default %(default)s)",
+        help=f"soft-DTW gamma, in [{MIN_GAMMA:g}, {MAX_GAMMA:g}] (default %(default)s)",
     )
     p.add_argument(
         "--sample-hz",
@@ -307,8 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="classifier rate, Hz (default %(default)s)",
     )
     p.add_argument(
-        "--rate-scale", type=positive_float, default=trained.rate_scale,
-        help="rad/s multiplier (default %(default)s: mrad/s)",
+        "--rate-scale", type=bounded_float(RATE_SCALE_RANGE[1], RATE_SCALE_RANGE[0]),
+        default=trained.rate_scale,
+        help=f"rad/s multiplier, in [{RATE_SCALE_RANGE[0]:g}, {RATE_SCALE_RANGE[1]:g}] (default %(default)s: "
+        "mrad/s)",
     )  # fmt: skip
     p.add_argument("--out", type=output_file(".pt"), required=True, help="classifier file to write (.pt)")
     return parser
@@ -331,6 +360,11 @@ def main(argv=None) -> int:
         run = load_run(args.run) if args.run is not None else None  # its files must belong together
         classifier = run.classifier if run is not None else BarycenterClassifier.load(args.classifier)
         t, rates = read_telemetry(args.telemetry)
+        manifest = recording_manifest(run, classifier)
+        if manifest is not None:
+            bound = reachable_rate(manifest, float(t[-1] - t[0]))
+            reach = f"what {manifest.name}'s actuators reach in the recording"
+            check_rates(args.telemetry, t, rates, bound, reach)
         if args.method != "softdtw":
             results = classify_classical(args, classifier, run, t, rates)
         else:
@@ -343,6 +377,12 @@ def main(argv=None) -> int:
                 str(args.telemetry),
             )
             results = classifier.classify(series)
+        for k, r in enumerate(results):  # never name a configuration that a NaN chose
+            if not math.isfinite(r["distances"][r["nearest"]]):
+                raise TelemetryError(
+                    f"{args.telemetry}: series {k}: the {args.method} distances are not finite "
+                    f"({r['distances']}): no configuration can be named"
+                )
     except (
         TelemetryError,
         ClassifierError,

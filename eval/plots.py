@@ -65,13 +65,14 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--seed", type=seed_int, default=3, help="seed of the plotted responses")
     args = parser.parse_args(argv)
-    if "/" in args.prefix or "\\" in args.prefix or len(args.prefix) > 100:
+    if "/" in args.prefix or "\\" in args.prefix or len(args.prefix) > 100 or not args.prefix.isprintable():
         parser.error(
-            f"argument --prefix: a file name prefix (no path, at most 100 characters), got {args.prefix!r}"
+            f"argument --prefix: a file name prefix (printable, no path, at most 100 characters), got "
+            f"{args.prefix!r}"
         )
     try:
         run = load_run(args.run)
-        rows = read_metrics(args.run / "metrics.csv")  # [] when there is none
+        rows = read_metrics(args.run / "metrics.csv")  # [] when there is none; load_run checked it
         out = writable_dir(args.out or args.run, "--out")
         series, _ = sequence_responses(run.manifest, run.scenario, run.sequence, args.realisations, args.seed)
         clf = run.classifier

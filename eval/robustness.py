@@ -28,6 +28,7 @@ from agents.figures import pyplot
 from agents.run_folder import RunError, TrainedRun, load_run
 from vecsim.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
 from vecsim.cli import UsageError, input_dir, number_list, output_dir, positive_int, writable_dir
+from vecsim.limits import NOISE_MULTIPLIER_RANGE
 from vecsim.noise import scale_noise
 
 COLUMNS = ["kind", "multiplier", "responses", "correct", "accuracy", "ci_low", "ci_high"]
@@ -96,8 +97,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.robustness", description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=input_dir, required=True, help="training output folder")
     parser.add_argument(
-        "--multipliers", type=number_list(float), default=[1, 1.5, 2, 3, 4, 5],
-        help="noise multipliers, comma-separated, each > 0 (default 1,1.5,2,3,4,5)",
+        "--multipliers", type=number_list(float, NOISE_MULTIPLIER_RANGE), default=[1, 1.5, 2, 3, 4, 5],
+        help=f"noise multipliers, comma-separated, each in [{NOISE_MULTIPLIER_RANGE[0]:g}, "
+        f"{NOISE_MULTIPLIER_RANGE[1]:g}] (default 1,1.5,2,3,4,5)",
     )  # fmt: skip
     parser.add_argument(
         "--seeds", type=positive_int, default=5, help="independent draws per multiplier (default 5)"

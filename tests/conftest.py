@@ -57,8 +57,8 @@ def make_run_dir(path):
          "eval_f1", "eval_slots", "eval_thruster_on_time_s", "eval_wheel_energy_j", "candidate_return"], 0.5
     )  # fmt: skip
     row["candidate"] = 0
-    rows = [{"update": 1, "frames": 320, "mean_episode_reward": -6.0, **row},
-            {"update": 2, "frames": 640, "mean_episode_reward": -5.0, **row}]  # fmt: skip
+    rows = [{"update": 1, "frames": 32768, "mean_episode_reward": -6.0, **row},
+            {"update": 2, "frames": 65536, "mean_episode_reward": -5.0, **row}]  # fmt: skip
     write_metrics(path / "metrics.csv", rows)
     return path
 

@@ -22,10 +22,12 @@ import numpy as np
 import pytest
 import torch
 
+from agents.design import main as design
 from agents.train import main as train
 from eval.baselines import main as baselines
 from eval.bench.compare_softdtw import main as compare
 from eval.bench.throughput import main as bench
+from eval.excitations import main as excite
 from eval.identify import main as identify
 from eval.plots import main as plots
 from eval.robustness import main as robustness
@@ -137,6 +139,25 @@ def bad(tmp_path_factory, run_dir_module):
         assert old in speed, old
         (tmp / f"{name}.toml").write_text(speed.replace(old, new))
         files[name] = str(tmp / f"{name}.toml")
+    for name, old, new in (("gamma_subnormal", "gamma = 0.1 ", "gamma = 5e-324 "),
+                           ("rate_scale_tiny", "rate_scale = 1000.0", "rate_scale = 1e-300"),
+                           ("a1_negative", "a1 = 0.1 ", "a1 = -0.1 "), ("a3_zero", "a3 = 0.5 ", "a3 = 0.0 "),
+                           ("a2_subnormal", "a2 = 0.1 ", "a2 = 5e-324 ")):  # fmt: skip
+        assert old in speed, old
+        (tmp / f"{name}.toml").write_text(speed.replace(old, new))
+        files[name] = str(tmp / f"{name}.toml")
+    (tmp / "nan.json").write_text('[{"duration": NaN}]')
+    files["nan_json"] = str(tmp / "nan.json")
+    (tmp / "twice.json").write_text('[{"duration": 5.0, "duration": 50.0}]')
+    files["twice_json"] = str(tmp / "twice.json")
+    rows = "".join(f"{v:.1f},1e308,0,0\n" for v in t)
+    (tmp / "huge_rates.csv").write_text("t,wx,wy,wz\n" + rows)
+    files["huge_rates"] = str(tmp / "huge_rates.csv")
+    rows = "".join(f"{v:.1f},{0.05 * v:.4f},0,0\n" for v in t)  # 1 rad/s at 20 s: deg/s written as rad/s
+    (tmp / "deg_rates.csv").write_text("t,wx,wy,wz\n" + rows)
+    files["deg_rates"] = str(tmp / "deg_rates.csv")
+    torch.save({"format": 5, "actor": {}, "critic": {}, "optimizer": {}}, tmp / "checkpoint.pt")
+    files["checkpoint"] = str(tmp / "checkpoint.pt")
     (tmp / "bigint_thruster.json").write_text('[{"thrusters": [' + big + ", 0, 0, 0, 0, 0]}]")
     files["bigint_thruster"] = str(tmp / "bigint_thruster.json")
     np.savez(tmp / "R0.npz", t=np.arange(201) * 0.1, omega_measured=np.zeros((0, 201, 3)))
@@ -255,15 +276,45 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--learning-rate", "1e300"], "--learning-rate must be finite and at most"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--seed", "-1"], "argument --seed: must be in 0..2147483647"),
     (train, [*TRAIN, "--out", "{tmp}/missing", "--resume"], "holds no checkpoint.pt to continue from"),
+    (train, [*TRAIN, "--out", "{run}", "--overwrite", "--scenario", "{gamma_subnormal}"],
+     "classifier.gamma must be in [1e-06, 1e+06], got 5e-324"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{rate_scale_tiny}"], "classifier.rate_scale must be in [0.001, 1e+09]"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a1_negative}"], "reward.a1 must be 0 or in [1e-06, 1e+06], got -0.1"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a2_subnormal}"], "reward.a2 must be 0 or in [1e-06, 1e+06]"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a3_zero}"], "reward.a3 must be > 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t2", "--resume"], "holds no checkpoint.pt to continue from"),
+    # runs of another kind: an existing folder needs --overwrite
+    (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{run}"], "already holds"),
+    (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{run}", "--overwrite", "--scenario", "{a3_zero}"],
+     "reward.a3 must be > 0"),
+    (design, ["--max-slots", "1", "--starts", "1", "--iterations", "1", "--out", "{run}"], "already holds"),
+    (design, ["--max-slots", "1", "--out", "{run}", "--overwrite", "--scenario", "{gamma_subnormal}"],
+     "classifier.gamma must be in"),
+    # vecsim.simulate's strict JSON
+    (simulate, [*SIM[:5], "{nan_json}", "--out", "{tmp}/x.npz"], "NaN is not a number in strict JSON"),
+    (simulate, [*SIM[:5], "{twice_json}", "--out", "{tmp}/x.npz"], "the key 'duration' is given twice in one object"),
     # eval.identify
+    (identify, [*CLASSIFY, "{huge_rates}"], "is beyond 10 rad/s, above the measurement range of spacecraft rate gyros"),
+    (identify, [*CLASSIFY, "{huge_rates}", "--method", "likelihood"], "is beyond 10 rad/s"),
+    (identify, [*CLASSIFY, "{deg_rates}"], "what deployer's actuators reach in the recording"),
+    (identify, [*CLASSIFY, "{deg_rates}", "--method", "likelihood"], "what deployer's actuators reach"),
+    (identify, ["classify", "--classifier", "{checkpoint}", "--telemetry", "{telemetry}"],
+     "it is a training checkpoint (checkpoint.pt), not a classifier"),
+    (identify, [*FIT, "--duration", "20", "--gamma", "5e-324"], "argument --gamma: must be at least 1e-06"),
+    (identify, [*FIT, "--duration", "20", "--rate-scale", "5e-324"], "argument --rate-scale: must be at least 0.001"),
+    (identify, [*FIT, "--duration", "20", "--labels", "a\x1b[31m"], "a configuration name is printable text"),
+    (identify, ["fit", "--telemetry", "{telemetry}", "{telemetry}", "{telemetry}", "{telemetry}", "--labels", "a", "a", "b",
+                "b", "--duration", "20", "--out", "{tmp}/c.pt"], "cannot tell the configurations apart"),
+    (identify, ["fit", "--telemetry", "{telemetry}", "{telemetry}", "--labels", "a", "a", "--duration", "20",
+                "--gamma", "1e6", "--out", "{tmp}/c.pt"], "cannot tell the configurations apart"),
     (identify, [*CLASSIFY, "{adir}"], "argument --telemetry: {adir} is a directory"),
     (identify, [*CLASSIFY, "{R0}"], "holds no series"),
-    (identify, [*CLASSIFY, "{bigfield}"], "not a CSV of telemetry"),
+    (identify, [*CLASSIFY, "{bigfield}"], "not a readable telemetry CSV (field larger than field limit"),
     (identify, [*CLASSIFY, "{complex}"], "holds complex128 values, not real numbers"),
     (identify, ["classify", "--classifier", "{no_centers}", "--telemetry", "{telemetry}"], "must be one or more and distinct"),
     (identify, ["classify", "--classifier", "{same_names}", "--telemetry", "{telemetry}"], "must be one or more and distinct"),
     (identify, ["classify", "--classifier", "{format_true}", "--telemetry", "{telemetry}"], "not a classifier of this tool (format True)"),
-    (identify, ["classify", "--classifier", "{gamma_huge}", "--telemetry", "{telemetry}"], "gamma must be at most 1e+06"),
+    (identify, ["classify", "--classifier", "{gamma_huge}", "--telemetry", "{telemetry}"], "gamma must be in [1e-06, 1e+06], got 1e+300"),
     (identify, ["classify", "--classifier", "{seed_bad}", "--telemetry", "{telemetry}"], "calibration seed must be an integer"),
     (identify, [*FIT, "--duration", "20", "--labels", ""], "a configuration name must not be empty"),
     (identify, ["fit", "--telemetry", "{telemetry}", "{telemetry}", "--labels", "a", "a", "--out", "/sys/x.pt",
@@ -300,13 +351,15 @@ CASES = [
     (robustness, ["--run", "{run}", "--multipliers", "1,two"], "must be comma-separated numbers, got '1,two'"),
     (robustness, ["--run", "{run}", "--multipliers", "0,1"], "must be finite numbers > 0"),
     (robustness, ["--run", "{run}", "--seeds", "0"], "argument --seeds: must be an integer >= 1"),
+    (robustness, ["--run", "{run}", "--multipliers", "1,5e-324"], "must each be in [0.001, 1000]"),
+    (robustness, ["--run", "{run}", "--multipliers", "1e300"], "must each be in [0.001, 1000]"),
     (robustness, ["--run", "{adir}"], "lacks ['config.json', 'classifier.pt', 'best_sequence.json']"),
     (robustness, ["--run", "{run}", "--out", "{afile}"], "argument --out: {afile} is a file, not a folder"),
     (plots, ["--run", "{run}", "--realisations", "0"], "argument --realisations: must be an integer >= 1"),
     (plots, ["--run", "{run}", "--realisations", "1000000"], "3,000,000 spacecraft; at most"),
     (baselines, ["--population", "100000", "--evals", "10"], "30,000,000 spacecraft"),
     (plots, ["--run", "{afile}"], "argument --run: {afile} is a file, not a folder"),
-    (plots, ["--run", "{run}", "--prefix", "../x"], "a file name prefix (no path, at most 100 characters)"),
+    (plots, ["--run", "{run}", "--prefix", "../x"], "a file name prefix (printable, no path, at most 100 characters)"),
     # eval.baselines
     (baselines, ["--manifest", "{binary}"], "not a text file in UTF-8"),
     (baselines, ["--manifest", "nowhere"], "is neither a file nor a shipped manifest"),
@@ -412,9 +465,13 @@ def test_ctrl_c_in_training_says_how_to_resume(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "agents.train", *TRAIN, "--total-frames", "100000", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while not (out / "checkpoint.pt").exists() and time.time() < deadline and proc.poll() is None:
+    deadline = time.time() + 900  # the state the test needs is a checkpoint, however loaded the machine
+    while not (out / "checkpoint.pt").exists() and proc.poll() is None:
+        if time.time() > deadline:
+            proc.kill()
+            pytest.fail("no checkpoint within 900 s")
         time.sleep(0.1)
+    assert proc.poll() is None, proc.communicate()[1]
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

@@ -4,6 +4,7 @@ import json
 import shutil
 
 from eval.baselines import main
+from vecsim.scenario import load_scenario
 
 COLUMNS = [
     "method",
@@ -73,7 +74,7 @@ def test_runs_of_another_scenario_are_refused_by_name(run_dir, tmp_path, capsys)
     other = tmp_path / "fuel-run"
     shutil.copytree(run_dir, other, ignore=shutil.ignore_patterns("fuel-run"))
     config = json.loads((other / "config.json").read_text())
-    config["scenario"] = "fuel"
+    config.update(scenario="fuel", scenario_digest=load_scenario("fuel").digest)
     (other / "config.json").write_text(json.dumps(config))
     assert main(["--run", str(run_dir), "--run", str(other)]) == 2
     assert f"the runs {run_dir} and {other} differ in scenario" in capsys.readouterr().err

@@ -112,11 +112,15 @@ def test_csv_round_trip_and_fit_from_telemetry(classifiers, tmp_path, capsys):
     "content, message",
     [
         ("t,wx,wy\n0,0,0\n", "missing column(s) ['wz']"),
-        ("t,wx,wy,wz\n0,0,0,0\n0.1,nan,0,0\n", "NaN or infinite value at sample 1"),
+        ("t,wx,wy,wz\n0,0,0,0\n0.1,nan,0,0\n", "line 3: wx is 'nan', not a decimal number"),
+        ("t,wx,wy,wz\n0,0,0,0\n0.1,1_000,0,0\n", "line 3: wx is '1_000', not a decimal number"),
+        ("t,wx,wy,wz\n0,0,0,0\n0,1,0,0,0\n", "line 3 has 5 fields, the header 4"),
+        ("t,wx,wx,wy,wz\n0,0,0,0,0\n", "the header names the column 'wx' twice"),
+        ("t,wx,wy,wz\n0,1e308,0,0\n0.1,0,0,0\n", "is beyond 10 rad/s"),
         ("t,wx,wy,wz\n0,0,0,0\n0.2,0,0,0\n0.1,0,0,0\n", "time is not increasing at sample 2"),
         ("t,wx,wy,wz\n0,0,0,0\n0.1,0,0,0\n0.2,0,0,0\n", "but the sequence runs from 0 to 20 s"),
         ("t,wx,wy,wz\n" + "".join(f"{0.3 * k},0,0,0\n" for k in range(100)), "cannot resample"),
-        ("t,wx,wy,wz\n0,0,0,0\n0.1,zero,0,0\n", "line 3: not a number"),
+        ("t,wx,wy,wz\n0,0,0,0\n0.1,zero,0,0\n", "line 3: wx is 'zero', not a decimal number"),
     ],
 )
 def test_bad_telemetry_is_refused(classifiers, tmp_path, capsys, content, message):

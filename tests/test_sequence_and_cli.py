@@ -55,7 +55,7 @@ def test_sequence_round_trip_and_nan_from_a_file(tmp_path, deployer):
     assert np.array_equal(again.actions, seq.actions)
     path = tmp_path / "nan.json"
     path.write_text('[{"thrusters": [NaN, 0, 0, 0, 0, 0]}]')
-    with pytest.raises(SequenceError, match=r"nan.json: slot 0, field 'thrusters'\[0\]"):
+    with pytest.raises(SequenceError, match="nan.json: not valid JSON: NaN is not a number in strict JSON"):
         load_sequence(path, deployer)
 
 

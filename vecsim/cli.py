@@ -53,13 +53,16 @@ def seed_int(text: str) -> int:
     return value
 
 
-def bounded_float(high: float):
-    """A finite number > 0 and at most ``high`` (gamma: beyond 1e6 every soft-DTW is one number)."""
+def bounded_float(high: float, low: float = 0.0):
+    """A finite number > 0, at least ``low`` and at most ``high`` (gamma: beyond 1e6 every soft-DTW
+    is one number; a subnormal one divides to infinity)."""
 
     def parse(text: str) -> float:
         value = positive_float(text)
         if value > high:
             raise argparse.ArgumentTypeError(f"must be at most {high:g}, got {text!r}")
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be at least {low:g}, got {text!r}")
         return value
 
     return parse
@@ -77,8 +80,9 @@ def bounded_int(high: int):
     return parse
 
 
-def number_list(kind=float):
-    """Comma-separated finite numbers > 0 (``kind`` float or int), at least one."""
+def number_list(kind=float, bounds: tuple | None = None):
+    """Comma-separated finite numbers > 0 (``kind`` float or int), at least one; with ``bounds``
+    (low, high), each within them."""
 
     def parse(text: str) -> list:
         try:
@@ -87,6 +91,8 @@ def number_list(kind=float):
             raise argparse.ArgumentTypeError(f"must be comma-separated numbers, got {text!r}") from None
         if not values or not all(math.isfinite(v) and v > 0 for v in values):
             raise argparse.ArgumentTypeError(f"must be finite numbers > 0, got {text!r}")
+        if bounds is not None and not all(bounds[0] <= v <= bounds[1] for v in values):
+            raise argparse.ArgumentTypeError(f"must each be in [{bounds[0]:g}, {bounds[1]:g}], got {text!r}")
         return values
 
     return parse

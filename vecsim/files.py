@@ -9,9 +9,12 @@ mark, as spreadsheets write it, is accepted.
 
 from __future__ import annotations
 
+import csv
 import hashlib
+import io
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -79,6 +82,37 @@ def read_json(path: str | Path, kind: str, error: type[Exception]):
         raise error(f"{path}: not valid JSON: nested too deep") from None
     except ValueError as err:  # an integer too long to convert
         raise error(f"{path}: not valid JSON: {str(err)[:120]}") from None
+
+
+DECIMAL = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*")  # what a CSV number may be
+
+
+def read_csv_columns(path: str | Path, kind: str, error: type[Exception]) -> dict:
+    """The columns (name -> list of floats) of a CSV file of numbers with a header, read strictly:
+    every column name once, every row as many fields as the header, every field a decimal number
+    (not NaN or infinity, not ``1_000``, which Python's float() accepts; a decimal comma splits a
+    field, so its row is too long). Empty lines are skipped."""
+    text = read_text(path, kind, error)
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as err:
+        raise error(f"{path}: not a readable {kind} ({err})") from None
+    lines = [(n, row) for n, row in enumerate(rows, start=1) if any(field.strip() for field in row)]
+    if not lines:
+        raise error(f"{path}: empty; a {kind} starts with a header line")
+    header = [name.strip() for name in lines[0][1]]
+    twice = sorted({name for name in header if header.count(name) > 1})
+    if twice:
+        raise error(f"{path}: the header names the column {twice[0]!r} twice")
+    columns = {name: [] for name in header}
+    for n, row in lines[1:]:
+        if len(row) != len(header):
+            raise error(f"{path}: line {n} has {len(row)} fields, the header {len(header)}")
+        for name, field in zip(header, row):
+            if not DECIMAL.fullmatch(field):
+                raise error(f"{path}: line {n}: {name} is {field[:40]!r}, not a decimal number")
+            columns[name].append(float(field))
+    return columns
 
 
 def as_number(value, limit: float = MAX_MAGNITUDE) -> float | None:

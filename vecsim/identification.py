@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from vecsim.barycenter import softdtw_barycenter
-from vecsim.limits import MAX_GAMMA, MAX_SEED, SAMPLING_RTOL
+from vecsim.limits import MAX_GAMMA, MAX_SEED, MIN_GAMMA, RATE_SCALE_RANGE, SAMPLING_RTOL
 from vecsim.softdtw import cdist_soft_dtw
 
 FORMAT = 2  # classifier.pt; format 1 (the same keys, duration only in the sequence) is read too
@@ -157,6 +157,13 @@ class BarycenterClassifier:
         check = X if X_held_out is None else torch.as_tensor(X_held_out, dtype=torch.float64)
         truth = torch.as_tensor([names.index(n) for n in (y if X_held_out is None else y_held_out)])
         dists = classifier.distances(check)
+        if not torch.isfinite(dists).all():
+            raise ValueError("the soft-DTW distances of the responses are not finite: nothing can be told")
+        if bool((dists == dists.flatten()[0]).all()):
+            raise ValueError(
+                f"every response is at the same soft-DTW distance ({float(dists.flatten()[0]):.6g}) from "
+                "every barycenter: these responses cannot tell the configurations apart"
+            )
         classifier.threshold = open_set_threshold(dists[torch.arange(len(truth)), truth])
         if X_held_out is not None:
             classifier.calibration["held_out_accuracy"] = float((dists.argmin(1) == truth).double().mean())
@@ -266,8 +273,9 @@ class BarycenterClassifier:
                 raise ValueError(f"{key} must be a finite number, got {value!r}")
             if key != "threshold" and not value > 0:
                 raise ValueError(f"{key} must be > 0, got {value!r}")
-        if numbers["gamma"] > MAX_GAMMA:
-            raise ValueError(f"gamma must be at most {MAX_GAMMA:g}, got {numbers['gamma']!r}")
+        for key, (low, high) in (("gamma", (MIN_GAMMA, MAX_GAMMA)), ("rate_scale", RATE_SCALE_RANGE)):
+            if not low <= numbers[key] <= high:
+                raise ValueError(f"{key} must be in [{low:g}, {high:g}], got {numbers[key]!r}")
         old = ("manifest", "scenario", "stages", "held_out_accuracy", "realisations", "seed")
         calibration = dict(data.get("calibration") or {k: data[k] for k in old if k in data})
         for key in ("manifest_digest", "scenario_digest"):

@@ -340,6 +340,29 @@ def _configurations(source: str, bus, payloads: dict, table) -> tuple:
     return tuple(configs)
 
 
+def reachable_rate(manifest: Manifest, duration: float) -> float:
+    """A bound (rad/s) on any body-rate component the manifest's gyro can read within ``duration``
+    s of actuation: the rate limit (no sequence starts beyond it), plus what every actuator at once
+    adds over the duration about the smallest principal inertia of any configuration (thrusters
+    and wheels at full output with 5 sigma of output error, the rods in the field, the disturbance
+    at 5 sigma), plus 10 sigma of the gyro's noise and bias. Telemetry beyond it was not recorded
+    by this deployer under a sequence (a unit slip of deg/s for rad/s, a corrupt file)."""
+    noise, wheels, rods = manifest.noise, manifest.wheels, manifest.magnetorquers
+    stall = wheels.motor_constant * wheels.supply_voltage / wheels.resistance
+    torque = (
+        stall * manifest.n_wheels * (1 + 5 * noise.wheel_voltage_sigma)
+        + 3 * rods.max_dipole * float(np.linalg.norm(rods.field_inertial)) * (1 + 5 * noise.dipole_sigma)
+        + 5 * math.sqrt(3) * noise.disturbance_torque_sigma
+    )
+    reach = 0.0
+    for config in manifest.configurations:
+        thrust = manifest.thrusters.torque_about(config.massprops.com)
+        most = torque + float(np.linalg.norm(thrust, axis=0).sum()) * (1 + 5 * noise.thruster_scale_sigma)
+        reach = max(reach, most / float(np.linalg.eigvalsh(config.massprops.inertia)[0]) * duration)
+    gyro = manifest.gyro
+    return manifest.simulation.rate_limit + reach + 10 * (gyro.noise_sigma + gyro.bias_sigma)
+
+
 def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
     """Validate a manifest already read from TOML (``data``) and build its configurations."""
     check_table(source, "", data, TOP_LEVEL, ManifestError)

@@ -14,7 +14,7 @@ from importlib import resources
 from pathlib import Path
 
 from vecsim.files import check_table, content_digest, read_toml, typed_value
-from vecsim.limits import MAX_GAMMA
+from vecsim.limits import MAX_GAMMA, MIN_GAMMA, RATE_SCALE_RANGE, REWARD_WEIGHT_RANGE
 
 
 class ScenarioError(ValueError):
@@ -119,6 +119,18 @@ def _ppo_table(source: str, table) -> dict:
     return dict(table)
 
 
+def _check_reward(source: str, reward: Reward) -> None:
+    """Eq. 11's weights: each 0 or within REWARD_WEIGHT_RANGE (never negative: a negative cost pays
+    for slots, propellant or energy), and a3 > 0, else identifying earns nothing."""
+    low, high = REWARD_WEIGHT_RANGE
+    for key in ("a0", "a1", "a2", "a3", "rate_limit_penalty"):
+        value = getattr(reward, key)
+        if value != 0.0 and not low <= value <= high:
+            raise ScenarioError(f"{source}: reward.{key} must be 0 or in [{low:g}, {high:g}], got {value!r}")
+    if reward.a3 == 0.0:
+        raise ScenarioError(f"{source}: reward.a3 must be > 0: with a3 = 0 identifying earns no reward")
+
+
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     check_table(source, "", data, {"name", "description", "ppo", *SECTIONS}, ScenarioError)
     if "reward" not in data:
@@ -144,8 +156,12 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     ):
         if not 1 <= getattr(c, key) <= high:
             raise ScenarioError(f"{source}: classifier.{key} must be in 1..{high}, got {getattr(c, key)!r}")
-    if c.gamma > MAX_GAMMA:
-        raise ScenarioError(f"{source}: classifier.gamma must be at most {MAX_GAMMA:g}, got {c.gamma!r}")
+    for key, (low, high) in (("gamma", (MIN_GAMMA, MAX_GAMMA)), ("rate_scale", RATE_SCALE_RANGE)):
+        if not low <= getattr(c, key) <= high:
+            raise ScenarioError(
+                f"{source}: classifier.{key} must be in [{low:g}, {high:g}], got {getattr(c, key)!r}"
+            )
+    _check_reward(source, parts["reward"])
     return Scenario(
         name=str(data.get("name", Path(source).stem)),
         description=str(data.get("description", "")),

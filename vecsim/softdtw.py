@@ -34,7 +34,7 @@ import math
 
 import torch
 
-from vecsim.limits import MAX_GAMMA
+from vecsim.limits import MAX_GAMMA, MIN_GAMMA
 
 try:
     from vecsim import _softdtw_kernel as _kernel
@@ -63,6 +63,8 @@ def check_gamma(gamma) -> float:
         raise ValueError(f"gamma must be a finite number > 0, got {gamma!r}")
     if value > MAX_GAMMA:
         raise ValueError(f"gamma must be at most {MAX_GAMMA:g} (a soft-min over everything), got {gamma!r}")
+    if value < MIN_GAMMA:
+        raise ValueError(f"gamma must be at least {MIN_GAMMA:g} (below it soft-DTW is DTW), got {gamma!r}")
     return value
 
 

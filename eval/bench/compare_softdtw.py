@@ -44,7 +44,7 @@ from vecsim.barycenter import barycenter_objective, softdtw_barycenter
 from vecsim.cli import bounded_float, positive_int, seed_int
 from vecsim.clusterers import IncrementalClusterer
 from vecsim.clustering import SoftDTWKMeans
-from vecsim.limits import MAX_GAMMA
+from vecsim.limits import MAX_GAMMA, MIN_GAMMA
 from vecsim.scenario import Classifier
 from vecsim.scoring import f1_best_permutation
 from vecsim.softdtw import cdist_soft_dtw, soft_dtw
@@ -301,8 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--cases", default=",".join(CASES), help=f"comma-separated subset of {','.join(CASES)}"
     )
     parser.add_argument(
-        "--gamma", type=bounded_float(MAX_GAMMA), default=1.0, help="soft-DTW gamma (default 1.0, tslearn's)"
-    )
+        "--gamma", type=bounded_float(MAX_GAMMA, MIN_GAMMA), default=1.0,
+        help="soft-DTW gamma (default 1.0, tslearn's)",
+    )  # fmt: skip
     parser.add_argument(
         "--max-iter", type=positive_int, default=10, help="k-means iterations, both sides (default 10)"
     )

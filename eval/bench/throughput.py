@@ -492,6 +492,7 @@ def bench_design(args) -> dict:
 
     from agents.design import build_parser as design_parser
     from agents.design import design
+    from agents.run_folder import RunFolder
 
     run = Path(args.ppo_run)
     try:
@@ -519,7 +520,7 @@ def bench_design(args) -> dict:
         except SystemExit:  # argparse has printed what it refused
             raise ValueError(f"--design-args {args.design_args!r}: not flags of agents.design") from None
         start = time.perf_counter()
-        designed = design(parsed)
+        designed = design(parsed, RunFolder(Path(out)))
         design_s = time.perf_counter() - start
     update = bench_update(argparse.Namespace(
         manifests=[manifest], backends=["local"], collectors=[1], updates=1, n_steps=n_steps,

@@ -12,7 +12,7 @@ TORCH_CPU_INDEX := https://download.pytorch.org/whl/cpu
 
 .PHONY: train test lint bench figures clean-venv
 
-$(VENV)/.installed: pyproject.toml setup.py vecsim/_softdtw_kernel.c vecsim/_softdtw_kernel.h
+$(VENV)/.installed: pyproject.toml setup.py vecsim/softdtw/_kernel.c vecsim/softdtw/_kernel.h
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet $(TORCH_PIN) || \
@@ -30,10 +30,12 @@ train: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 	$(PY) -m pytest
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 
 bench: $(VENV)/.installed
 	$(PY) -m eval.bench sim

@@ -1,6 +1,6 @@
 """Builds the optional fused CPU soft-DTW kernel; everything else is declared in pyproject.toml.
 
-The kernel is optional: where it cannot be compiled, vecsim.softdtw runs the same recursion as
+The kernel is optional: where it cannot be compiled, vecsim.softdtw.metric runs the same recursion as
 torch tensor operations (slower on the CPU, and the path used on CUDA).
 """
 
@@ -12,9 +12,9 @@ flags = ["-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math", "-f
 setup(
     ext_modules=[
         Extension(
-            "vecsim._softdtw_kernel",
-            sources=["vecsim/_softdtw_kernel.c"],
-            depends=["vecsim/_softdtw_kernel.h"],
+            "vecsim.softdtw._kernel",
+            sources=["vecsim/softdtw/_kernel.c"],
+            depends=["vecsim/softdtw/_kernel.h"],
             extra_compile_args=flags,
             libraries=["m", "pthread"],
             optional=True,

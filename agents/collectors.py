@@ -35,9 +35,9 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from agents.config import RunConfig
 from agents.distributed import Distributed, make_distributed_collector
-from vecsim.env import DeployerEnv
-from vecsim.manifest import Manifest, load_manifest
-from vecsim.scenario import Scenario, load_scenario
+from vecsim.envs.torchrl import DeployerEnv
+from vecsim.inputs.manifest import Manifest, load_manifest
+from vecsim.inputs.scenario import Scenario, load_scenario
 
 
 class WorkerEnv(DeployerEnv):

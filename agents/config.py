@@ -14,10 +14,10 @@ import dataclasses
 import typing
 from dataclasses import dataclass, field, fields
 
-from vecsim.core import DeployerCore
-from vecsim.files import check_table, typed_value
-from vecsim.manifest import config_reference, load_manifest
-from vecsim.scenario import ScenarioError, load_scenario
+from vecsim.episodes.core import DeployerCore
+from vecsim.inputs.files import check_table, typed_value
+from vecsim.inputs.manifest import config_reference, load_manifest
+from vecsim.inputs.scenario import ScenarioError, load_scenario
 
 
 def _setting(default, help: str, source: str, check=None, flag: bool = True):
@@ -156,7 +156,7 @@ class RunConfig:
     eval_draws: int = 0  # fresh sequences drawn from the policy, scored too (runs before them had none)
     n_steps_convention: str = "per environment (SB3)"
     threads: int = 1  # torch threads of each process that steps environments
-    # the content of the manifest and scenario files (vecsim.files.content_digest), so that a resume
+    # the content of the manifest and scenario files (vecsim.inputs.files.content_digest), so that a resume
     # or a reader notices an edited file; empty in runs written before they were recorded
     manifest_digest: str = ""
     scenario_digest: str = ""

@@ -17,23 +17,24 @@ sequence, summed over all thrusters: ``within_budget``) and ``u`` is raised by A
 
 with the responses of every configuration to the sequence simulated for ``--realisations`` noisy
 spacecraft each (the same draws at every iteration) and preprocessed as the classifier sees them
-(``vecsim.identification``): ``m_i`` the mean response of configuration i, ``s_i`` the mean soft-DTW
-divergence of its realisations from ``m_i``, ``D`` the soft-DTW divergence (``vecsim.softdtw``,
-exact gradients), the cost terms those of the scenario's Eq. 11. With ``--distance euclidean``,
-``D`` and ``s_i`` use the time-aligned squared distance instead: the separation, relative to the
-spread, that a likelihood on the gyro rates weighs (``eval.identify --method likelihood``), where
-soft-DTW forgives shifts in time. With ``--distance likelihood``, the ratio of pair (i, j) is the
-chi-square distance that the multiple-model likelihood (``vecsim.multiple_model``) sees between
-them: the mean of ``(n_i - n_j)^T C_j^-1 (n_i - n_j)`` and its mirror, ``n_i`` the noise-free response
-of configuration i and ``C_j = sigma^2 I + D_j D_j^T`` the covariance of j's measured response, from
-the gyro noise and each actuator error source at its manifest 1-sigma (first order), so that a
-difference the thruster errors could also make counts for little.
+(``vecsim.identification.classifier``): ``m_i`` the mean response of configuration i, ``s_i`` the
+mean soft-DTW divergence of its realisations from ``m_i``, ``D`` the soft-DTW divergence
+(``vecsim.softdtw.metric``, exact gradients), the cost terms those of the scenario's Eq. 11. With
+``--distance euclidean``, ``D`` and ``s_i`` use the time-aligned squared distance instead: the
+separation, relative to the spread, that a likelihood on the gyro rates weighs (``eval.identify
+--method likelihood``), where soft-DTW forgives shifts in time. With ``--distance likelihood``, the
+ratio of pair (i, j) is the chi-square distance that the multiple-model likelihood
+(``vecsim.identification.likelihood``) sees between them: the mean of ``(n_i - n_j)^T C_j^-1 (n_i -
+n_j)`` and its mirror, ``n_i`` the noise-free response of configuration i and ``C_j = sigma^2 I +
+D_j D_j^T`` the covariance of j's measured response, from the gyro noise and each actuator error
+source at its manifest 1-sigma (first order), so that a difference the thruster errors could also
+make counts for little.
 
 Switches: the thrusters' minimum on-time is a jump, so the gradient is taken through its smooth
-surrogate (``vecsim.actuators.pwm_on_time`` with ``smoothing``: a duty below the threshold is led
+surrogate (``vecsim.physics.actuators.pwm_on_time`` with ``smoothing``: a duty below the threshold is led
 up to it); the PWM edges make the torque piecewise linear in the duty, and autograd takes their
 one-sided slopes. Every candidate is then scored with the exact model and the real reward (the
-k-means F1 on fresh noise, ``agents.evaluate.evaluate_sequence`` on ``--eval-envs`` environments), and
+k-means F1 on fresh noise, ``agents.candidates.evaluate_sequence`` on ``--eval-envs`` environments), and
 the one of best Eq. 11 return is kept. ``--out`` gets the files of a training run that the other
 commands read: ``config.json``, ``best_sequence.json`` (cut where it identifies, as a run's),
 ``classifier.pt``, ``design.csv`` (one row per candidate), ``objective.png``, ``actuators.png``
@@ -54,23 +55,23 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from agents.candidates import evaluate_sequence, identifying_sequence
 from agents.config import make_run_config
-from agents.evaluate import evaluate_sequence, identifying_sequence
 from agents.figures import plot_actuators, pyplot
 from agents.run_folder import RunFolder
-from vecsim.action import ActionLayout
-from vecsim.calibration import calibrate_classifier
-from vecsim.cli import UsageError, output_dir, positive_float, positive_int, seed_int
-from vecsim.core import DeployerCore
-from vecsim.dynamics import Plant, initial_state
-from vecsim.identification import boxcar_means, relative_series
-from vecsim.manifest import Manifest, ManifestError, load_manifest
-from vecsim.multiple_model import residual_model, simulated_responses, whitened
-from vecsim.noise import draw_realisation, measure_rates
-from vecsim.rollout import gyro_period_steps, run_sequence
-from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
-from vecsim.sequence import load_sequence, sequence_to_json
-from vecsim.softdtw import cdist_soft_dtw_normalized
+from vecsim.episodes.calibration import calibrate_classifier
+from vecsim.episodes.core import DeployerCore
+from vecsim.identification.classifier import boxcar_means, relative_series
+from vecsim.identification.likelihood import residual_model, simulated_responses, whitened
+from vecsim.inputs.action import ActionLayout
+from vecsim.inputs.cli import UsageError, output_dir, positive_float, positive_int, seed_int
+from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
+from vecsim.inputs.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
+from vecsim.inputs.sequence import load_sequence, sequence_to_json
+from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.noise import draw_realisation, measure_rates
+from vecsim.physics.rollout import gyro_period_steps, run_sequence
+from vecsim.softdtw.metric import cdist_soft_dtw_normalized
 
 COLUMNS = ["slots", "start", "objective_first", "objective_last", "eval_return", "eval_f1", "eval_slots",
            "eval_thruster_on_time_s", "eval_wheel_energy_j"]  # fmt: skip

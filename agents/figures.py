@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from agents.metrics import best_update
-from vecsim.action import ActionLayout
-from vecsim.sequence import Sequence
+from vecsim.inputs.action import ActionLayout
+from vecsim.inputs.sequence import Sequence
 
 SIZE = (10, 7)  # inches at 100 dpi: 1000 x 700 pixels, as every figure of eval.plots
 

@@ -5,7 +5,7 @@ Python raises ``KeyboardInterrupt`` wherever the main thread happens to be when 
 When that is inside a guard of the ``torch.compile``'d simulator step (checked on every call),
 torch treats the exception as a failed guard and drops it, and the run would go on as if nothing
 had been pressed. Within ``reliable_interrupt``, Ctrl-C or SIGTERM therefore also sets
-``vecsim.rollout.STOP``, on which the fused step raises ``KeyboardInterrupt`` again after the call,
+``vecsim.physics.rollout.STOP``, on which the fused step raises ``KeyboardInterrupt`` again after the call,
 outside the guard, until the loop calls ``caught()``. SIGTERM is handled as Ctrl-C is (the loop
 checkpoints and says how to resume), and ``signal_name`` says which arrived. Outside the main
 thread it does nothing (signal handlers live there only).
@@ -17,7 +17,7 @@ import contextlib
 import signal
 import threading
 
-from vecsim.rollout import STOP
+from vecsim.physics.rollout import STOP
 
 
 class _Pending:

@@ -3,11 +3,11 @@
 Columns: update, frames and episodes (integers); the mean return, final F1, success rate and
 length of the episodes that finished in the update's rollout; the mean thruster and wheel cost
 per step (paper Eq. 11's C_GT and C_RW); the mean PPO loss terms and the clip fraction; and the
-evaluation after the update (``agents.evaluate.evaluate_sequence``): the deterministic sequence's
+evaluation after the update (``agents.candidates.evaluate_sequence``): the deterministic sequence's
 mean return, F1, slots, thruster on-time (s) and wheel energy (J) on the fixed evaluation
 environments, then which of the update's candidate sequences scored best there (0 the
 deterministic one, 1 to eval_draws the policy's fresh draws, then the rollout's best episodes:
-``agents.evaluate.candidate_sequences``) and its return, which chooses the run's best sequence.
+``agents.candidates.candidate_sequences``) and its return, which chooses the run's best sequence.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A run's folder: written without losing the run it replaces, read with a check that its parts
 belong together.
 
-**Writing** (``RunFolder``, used by ``agents.train``, ``agents.design`` and ``eval.excitations``).
+**Writing** (``RunFolder``, used by ``agents.train``, ``agents.design`` and ``eval.excite``).
 A folder that already holds files is written only with ``--resume`` (a training continues it) or
 ``--overwrite``. An overwrite keeps the old run until the new one stands: every file or folder a
 run writes (``RUN_FILES``) is moved aside into ``OUT/.old-run`` before the new run starts, and is
@@ -36,12 +36,12 @@ from pathlib import Path
 
 from agents.config import RunConfig
 from agents.metrics import read_metrics
-from vecsim.cli import UsageError, writable_dir
-from vecsim.files import read_json
-from vecsim.identification import BarycenterClassifier, ClassifierError
-from vecsim.manifest import Manifest, ManifestError, config_reference, load_manifest
-from vecsim.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
-from vecsim.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
+from vecsim.identification.classifier import BarycenterClassifier, ClassifierError
+from vecsim.inputs.cli import UsageError, writable_dir
+from vecsim.inputs.files import read_json
+from vecsim.inputs.manifest import Manifest, ManifestError, config_reference, load_manifest
+from vecsim.inputs.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
+from vecsim.inputs.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
 
 RUN_FILES = (  # everything a command writes into a run folder (training, design, excitation)
     "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp", "best",

@@ -16,15 +16,15 @@ import threading
 import time
 from pathlib import Path
 
+from agents.candidates import candidate_name
 from agents.checkpoint import CheckpointError
 from agents.config import FLAGS, RunConfig, flag_type, make_run_config
 from agents.distributed import Distributed, WorkerLost, default_port, tcp_port
-from agents.evaluate import candidate_name
 from agents.run_folder import RunFolder
 from agents.trainer import TrainingInterrupted, train
-from vecsim.cli import UsageError, device, output_dir, positive_float, seed_int
-from vecsim.manifest import ManifestError
-from vecsim.scenario import ScenarioError
+from vecsim.inputs.cli import UsageError, device, output_dir, positive_float, seed_int
+from vecsim.inputs.manifest import ManifestError
+from vecsim.inputs.scenario import ScenarioError
 
 
 def build_parser() -> argparse.ArgumentParser:

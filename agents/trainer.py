@@ -8,8 +8,8 @@ describes and writes to ``out``:
     tb/                 the same as TensorBoard scalars
     checkpoint.pt       every ``checkpoint_every`` updates (``agents.checkpoint``): the last, to resume
     best/checkpoint.pt  the networks of the best update so far (highest evaluation return)
-    best_sequence.json  the best sequence of the run (``agents.evaluate``), also in best/
-    classifier.pt       barycenters and open-set threshold of that sequence (``vecsim.calibration``),
+    best_sequence.json  the best sequence of the run (``agents.candidates``), also in best/
+    classifier.pt       barycenters and open-set threshold of that sequence (``vecsim.episodes.calibration``),
                         also in best/
     reward.png          rollouts' mean episode reward and the evaluation return against frames,
                         the best update starred (``agents.figures``)
@@ -18,7 +18,7 @@ describes and writes to ``out``:
 
 Evaluation: after every update the deterministic policy's sequence is scored on ``eval_envs``
 fixed environments (seed + 1, re-seeded each time, so every update meets the same noise) by its
-Eq. 11 return (``agents.evaluate.evaluate_sequence``), as Stable-Baselines3's ``EvalCallback``
+Eq. 11 return (``agents.candidates.evaluate_sequence``), as Stable-Baselines3's ``EvalCallback``
 does, and so are ``eval_draws`` whole sequences drawn afresh from the policy (from a stream of
 their own, so the training is unchanged) and the ``eval_candidates`` best whole episodes of the
 rollout: the policy sees only the slot index, so each sampled episode is an open-loop sequence
@@ -48,11 +48,11 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from agents.candidates import candidate_sequences, identifying_sequence, policy_net, score_candidates
 from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
 from agents.collectors import InFlight, make_collector
 from agents.config import RunConfig
 from agents.distributed import Distributed, broken_connection, close_collector, lost_worker
-from agents.evaluate import candidate_sequences, identifying_sequence, policy_net, score_candidates
 from agents.figures import plot_actuators, plot_reward
 from agents.interrupt import reliable_interrupt
 from agents.metrics import (
@@ -72,12 +72,12 @@ from agents.ppo import (
     make_optimizer,
     ppo_update,
 )
-from vecsim.calibration import calibrate_classifier
-from vecsim.core import DeployerCore
-from vecsim.env import DeployerEnv
-from vecsim.manifest import load_manifest
-from vecsim.scenario import load_scenario
-from vecsim.sequence import sequence_to_json
+from vecsim.envs.torchrl import DeployerEnv
+from vecsim.episodes.calibration import calibrate_classifier
+from vecsim.episodes.core import DeployerCore
+from vecsim.inputs.manifest import load_manifest
+from vecsim.inputs.scenario import load_scenario
+from vecsim.inputs.sequence import sequence_to_json
 
 BEST_KEYS = {"update", "frames", "eval_return", "candidate", "actions", "networks"}  # the checkpoint's best
 

@@ -20,7 +20,7 @@ import sys
 import time
 
 from agents.distributed import Distributed, close_group, default_port, tcp_port
-from vecsim.cli import positive_float, positive_int
+from vecsim.inputs.cli import positive_float, positive_int
 
 
 def wait_for_trainer(address: str, port: int, timeout_s: float) -> None:

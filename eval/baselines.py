@@ -15,7 +15,7 @@ environments with fresh noise each, and every environment step spent so counts a
 * ``all thrusters full`` and ``pitch thruster full``: hand-made; the first fires every thruster at
   once (the six couples of the shipped manifests cancel), the second the thruster of most +y
   (pitch) torque;
-* ``PRBS``, ``3-2-1-1`` and ``chirp``: the standard excitations of ``vecsim.excitations``, of
+* ``PRBS``, ``3-2-1-1`` and ``chirp``: the standard excitations of ``vecsim.identification.excitations``, of
   ``--excitation-slots`` slots (default max_slots) within ``--excitation-budget-s`` s of thruster
   on-time (default 20), the multi-step about the pitch axis;
 * ``null``: no actuation;
@@ -40,14 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.evaluate import score_sequences
+from agents.candidates import score_sequences
 from agents.run_folder import RunError, load_run
-from vecsim.action import thruster_about
-from vecsim.cli import input_dir, positive_float, positive_int, seed_int
-from vecsim.core import DeployerCore
-from vecsim.excitations import excitation
-from vecsim.manifest import ManifestError, load_manifest
-from vecsim.scenario import ScenarioError, load_scenario
+from vecsim.episodes.core import DeployerCore
+from vecsim.identification.excitations import excitation
+from vecsim.inputs.action import thruster_about
+from vecsim.inputs.cli import input_dir, positive_float, positive_int, seed_int
+from vecsim.inputs.manifest import ManifestError, load_manifest
+from vecsim.inputs.scenario import ScenarioError, load_scenario
 
 
 def run_baselines(args, manifest, scenario, runs: dict | None = None) -> list[dict]:

@@ -3,13 +3,13 @@
     python -m eval.classifiers --runs runs/default runs/prbs-10 ... [--noise 1,2,4]
         [--vary both|sensor|actuation] [--series 10] [--methods softdtw,lsq,likelihood] [--seed 0] [--json]
 
-Every folder is a training run or a folder of ``eval.excitations`` (config.json, best_sequence.json,
-classifier.pt). Its sequence is simulated (``vecsim.simulate``) at every candidate configuration,
+Every folder is a training run or a folder of ``eval.excite`` (config.json, best_sequence.json,
+classifier.pt). Its sequence is simulated (``vecsim.physics.simulate``) at every candidate configuration,
 ``--series`` noisy spacecraft each, with the noise that ``--vary`` names (the sensor's, the
 actuation's, or both, the default) multiplied by each ``--noise`` factor, and every response is
 classified by each method: ``softdtw``, the folder's classifier (calibrated at 1x); ``lsq``, the
-least-squares inertia estimate (``vecsim.inertia_estimation``); ``likelihood``, the multiple-model
-likelihood (``vecsim.multiple_model``). The classical methods assume the manifest's 1x noise too.
+least-squares inertia estimate (``vecsim.identification.least_squares``); ``likelihood``, the multiple-model
+likelihood (``vecsim.identification.likelihood``). The classical methods assume the manifest's 1x noise too.
 For each: the accuracy of the nearest (most likely) configuration with its 95% Wilson interval, the
 share of responses the method's open set calls "unknown" (chi-square or calibrated threshold), and
 the sequence's slots, thruster on-time (s at full output, all thrusters) and wheel energy (J), the
@@ -27,13 +27,13 @@ import numpy as np
 
 from agents.run_folder import RunError, load_run
 from eval.robustness import wilson
-from vecsim.cli import UsageError, input_dir, number_list, positive_int, seed_int
-from vecsim.identification import telemetry_series
-from vecsim.inertia_estimation import classify_telemetry
-from vecsim.multiple_model import classify_by_likelihood
-from vecsim.noise import scale_noise
-from vecsim.scenario import candidate_stages
-from vecsim.simulate import simulate
+from vecsim.identification.classifier import telemetry_series
+from vecsim.identification.least_squares import classify_telemetry
+from vecsim.identification.likelihood import classify_by_likelihood
+from vecsim.inputs.cli import UsageError, input_dir, number_list, positive_int, seed_int
+from vecsim.inputs.scenario import candidate_stages
+from vecsim.physics.noise import scale_noise
+from vecsim.physics.simulate import simulate
 
 METHODS = ("softdtw", "lsq", "likelihood")
 VARIED = ("both", "sensor", "actuation")

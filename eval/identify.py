@@ -5,29 +5,29 @@
     python -m eval.identify fit --telemetry A.csv B.csv ... --labels NAME_A NAME_B ... --out classifier.pt
 
 Telemetry is a CSV with header ``t,wx,wy,wz`` (s since the sequence started, rad/s in body axes),
-or the npz that ``python -m vecsim.simulate`` writes (``t`` and ``omega_measured``; each realisation
-is classified). The rates are preprocessed exactly as in training (``vecsim.identification``:
+or the npz that ``python -m vecsim.physics.simulate`` writes (``t`` and ``omega_measured``; each realisation
+is classified). The rates are preprocessed exactly as in training (``vecsim.identification.classifier``:
 means over each period of the classifier's sample rate, relative to the first, scaled), then
 compared with each configuration's barycenter by soft-DTW. The answer is the nearest
 configuration, its margin over the second nearest, and, when even the nearest is farther than the
-classifier's threshold (calibrated on held-out responses, ``vecsim.calibration``), "unknown": no
+classifier's threshold (calibrated on held-out responses, ``vecsim.episodes.calibration``), "unknown": no
 known configuration matches, for example a payload of the wrong mass.
 
-``--method lsq`` is classical identification instead (``vecsim.inertia_estimation``): the inertia
+``--method lsq`` is classical identification instead (``vecsim.identification.least_squares``): the inertia
 is estimated by least squares on Euler's equation from the gyro rates, the wheel speeds (the
 telemetry must hold them: ``wheel_speed`` in the npz, columns ``wheel1..wheelM`` rad/s relative to
 the body in the CSV) and the commanded sequence (the run's, or the one the classifier file was
 calibrated for, with its manifest); the answer is the configuration nearest in Mahalanobis
 distance, "unknown" beyond the chi-square quantile ``1 - --alpha``, and the estimate with its
 1-sigma, which also describes a configuration that is not in the manifest. ``--method
-likelihood`` (``vecsim.multiple_model``) simulates every configuration under the sequence, with the
+likelihood`` (``vecsim.identification.likelihood``) simulates every configuration under the sequence, with the
 response changes of each actuation error and of the initial rate, and answers the most likely
 given the gyro noise, "unknown" when even its chi-square statistic is beyond the quantile
 ``1 - --alpha``; it needs no wheel speeds.
 
 ``fit`` builds a classifier from recorded, labelled responses alone (the paper's telemetry case,
 where the sequence cannot be changed): one barycenter per label, and the open-set threshold from
-those same responses (``vecsim.identification.open_set_threshold``), at least 2 of each label.
+those same responses (``vecsim.identification.classifier.open_set_threshold``), at least 2 of each label.
 """
 
 from __future__ import annotations
@@ -44,7 +44,15 @@ import numpy as np
 import torch
 
 from agents.run_folder import RunError, TrainedRun, load_run
-from vecsim.cli import (
+from vecsim.identification.classifier import (
+    BarycenterClassifier,
+    ClassifierError,
+    TelemetryError,
+    telemetry_series,
+)
+from vecsim.identification.least_squares import PARAMETERS, classify_telemetry, inertia_parameters
+from vecsim.identification.likelihood import classify_by_likelihood
+from vecsim.inputs.cli import (
     UsageError,
     bounded_float,
     input_dir,
@@ -53,14 +61,11 @@ from vecsim.cli import (
     positive_float,
     writable_dir,
 )
-from vecsim.files import read_csv_columns
-from vecsim.identification import BarycenterClassifier, ClassifierError, TelemetryError, telemetry_series
-from vecsim.inertia_estimation import PARAMETERS, classify_telemetry, inertia_parameters
-from vecsim.limits import MAX_GAMMA, MAX_GYRO_RATE, MIN_GAMMA, RATE_SCALE_RANGE
-from vecsim.manifest import ManifestError, load_manifest, reachable_rate
-from vecsim.multiple_model import classify_by_likelihood
-from vecsim.scenario import load_scenario
-from vecsim.sequence import SequenceError, parse_sequence
+from vecsim.inputs.files import read_csv_columns
+from vecsim.inputs.limits import MAX_GAMMA, MAX_GYRO_RATE, MIN_GAMMA, RATE_SCALE_RANGE
+from vecsim.inputs.manifest import ManifestError, load_manifest, reachable_rate
+from vecsim.inputs.scenario import load_scenario
+from vecsim.inputs.sequence import SequenceError, parse_sequence
 
 COLUMNS = ("t", "wx", "wy", "wz")
 METHODS = ("softdtw", "lsq", "likelihood")

@@ -11,7 +11,7 @@ Writes, each 1000 x 700 pixels, with the run's folder name, scenario and manifes
 * ``reward.png`` and ``actuators.png``: mean episode reward against frames and the sequence's
   actuator utilisation per slot (paper Figs. 11-16), from ``metrics.csv`` and ``best_sequence.json``;
   a folder without ``metrics.csv`` (a designed sequence, ``agents.design``, or a standard
-  excitation, ``eval.excitations``) gets the other three.
+  excitation, ``eval.excite``) gets the other three.
 
 ``--prefix`` goes before each file name (``make figures`` writes every run's figures into one
 folder).
@@ -28,9 +28,9 @@ import numpy as np
 from agents.figures import SIZE, plot_actuators, plot_reward, pyplot
 from agents.metrics import read_metrics
 from agents.run_folder import RunError, load_run
-from vecsim.action import AXES, ActionLayout
-from vecsim.calibration import sequence_responses
-from vecsim.cli import UsageError, input_dir, output_dir, positive_int, seed_int, writable_dir
+from vecsim.episodes.calibration import sequence_responses
+from vecsim.inputs.action import AXES, ActionLayout
+from vecsim.inputs.cli import UsageError, input_dir, output_dir, positive_int, seed_int, writable_dir
 
 
 def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: str, path: Path) -> None:

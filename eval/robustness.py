@@ -26,10 +26,10 @@ import torch
 
 from agents.figures import pyplot
 from agents.run_folder import RunError, TrainedRun, load_run
-from vecsim.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
-from vecsim.cli import UsageError, input_dir, number_list, output_dir, positive_int, writable_dir
-from vecsim.limits import NOISE_MULTIPLIER_RANGE
-from vecsim.noise import scale_noise
+from vecsim.episodes.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
+from vecsim.inputs.cli import UsageError, input_dir, number_list, output_dir, positive_int, writable_dir
+from vecsim.inputs.limits import NOISE_MULTIPLIER_RANGE
+from vecsim.physics.noise import scale_noise
 
 COLUMNS = ["kind", "multiplier", "responses", "correct", "accuracy", "ci_low", "ci_high"]
 

@@ -33,10 +33,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tests.helpers import training_flags
+
 GOLDEN = Path(__file__).parent / "data" / "golden.json"
-SEQUENCE = Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json"
-TRAIN_FLAGS = ["--num-envs", "4", "--n-steps", "4", "--total-frames", "32", "--batch-size", "8",
-               "--eval-envs", "2", "--seed", "0", "--no-progress"]  # fmt: skip
+TRAIN_FLAGS = training_flags(num_envs=4, total_frames=32, batch_size=8, eval_envs=2, seed=0)
 
 
 def machine_kind() -> str:
@@ -74,7 +74,7 @@ def _keys(value):
 def _gym_rollout(manifest: str, scenario: str, steps: int, seed: int) -> list[dict]:
     import gymnasium as gym
 
-    from vecsim.gym_env import DeployerGymEnv
+    from vecsim.envs.gym import DeployerGymEnv
 
     env = DeployerGymEnv(manifest=manifest, scenario=scenario, seed=seed)
     env.reset(seed=seed)
@@ -93,7 +93,7 @@ def _gym_rollout(manifest: str, scenario: str, steps: int, seed: int) -> list[di
 
 
 def _batched_rollout(manifest: str, steps: int, seed: int) -> list[dict]:
-    from vecsim.env import DeployerEnv
+    from vecsim.envs.torchrl import DeployerEnv
 
     env = DeployerEnv(num_envs=3, manifest=manifest, scenario="fuel", seed=seed)
     g = torch.Generator().manual_seed(seed)
@@ -122,7 +122,7 @@ def produce(workdir: Path) -> dict:
     from eval.bench.throughput import main as bench
     from eval.identify import main as identify
     from eval.robustness import main as robustness
-    from vecsim.simulate import main as simulate
+    from vecsim.physics.simulate import main as simulate
 
     workdir = Path(workdir)
     run = workdir / "run"

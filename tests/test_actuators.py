@@ -8,10 +8,10 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from vecsim.actuators import magnetorquer_torque, pwm_on_time, thruster_torque, valve_step
-from vecsim.dynamics import Plant, body_rates, initial_state, rotate_to_body, step, wheel_speed
-from vecsim.noise import draw_realisation
-from vecsim.rollout import run_slot
+from vecsim.physics.actuators import magnetorquer_torque, pwm_on_time, thruster_torque, valve_step
+from vecsim.physics.dynamics import Plant, body_rates, initial_state, rotate_to_body, step, wheel_speed
+from vecsim.physics.noise import draw_realisation
+from vecsim.physics.rollout import run_slot
 
 F64 = torch.float64
 

@@ -8,9 +8,6 @@ run folder, whose checksum is compared before and after every case).
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import io
 import json
 import signal
 import subprocess
@@ -27,40 +24,21 @@ from agents.train import main as train
 from eval.baselines import main as baselines
 from eval.bench.compare_softdtw import main as compare
 from eval.bench.throughput import main as bench
-from eval.excitations import main as excite
+from eval.excite import main as excite
 from eval.identify import main as identify
 from eval.plots import main as plots
 from eval.robustness import main as robustness
-from vecsim.manifest import resolve_config_path
-from vecsim.simulate import main as simulate
+from tests import helpers
+from tests.helpers import checksum, make_run_dir, run_command, training_flags
+from vecsim.inputs.manifest import resolve_config_path
+from vecsim.physics.simulate import main as simulate
 
 ROOT = Path(__file__).parents[1]
-SEQUENCE = str(ROOT / "configs" / "sequences" / "thrusters4.json")
+SEQUENCE = str(helpers.SEQUENCE)
 SIM = ["--manifest", "deployer", "--stage", "0", "--sequence", SEQUENCE]
-TRAIN = ["--num-envs", "2", "--n-steps", "4", "--batch-size", "4", "--total-frames", "8", "--no-progress"]
+TRAIN = training_flags()
 CLASSIFY = ["classify", "--run", "{run}", "--telemetry"]
 FIT = ["fit", "--telemetry", "{telemetry}", "--labels", "a", "--out", "{tmp}/c.pt"]
-
-
-def run_command(main, argv) -> tuple[int, str, str]:
-    """Exit status, stdout and stderr of a command run in this process (argparse's SystemExit
-    included; any other exception fails the test with its traceback)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as stop:
-            code = stop.code
-    return code, out.getvalue(), err.getvalue()
-
-
-def checksum(folder: Path) -> str:
-    digest = hashlib.sha256()
-    for path in sorted(folder.rglob("*")):
-        digest.update(str(path.relative_to(folder)).encode())
-        if path.is_file():
-            digest.update(path.read_bytes())
-    return digest.hexdigest()
 
 
 def _manifest_with(tmp: Path, name: str, old: str, new: str) -> str:
@@ -189,13 +167,11 @@ def bad(tmp_path_factory, run_dir_module):
 @pytest.fixture(scope="module")
 def run_dir_module(tmp_path_factory):
     """The ``run_dir`` fixture of conftest, built once for this module."""
-    from tests.conftest import make_run_dir
-
     return make_run_dir(tmp_path_factory.mktemp("run"))
 
 
 CASES = [
-    # vecsim.simulate
+    # vecsim.physics.simulate
     (simulate, ["--manifest", "{adir}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
      "is a directory, not a manifest file"),
     (simulate, ["--manifest", "{binary}", "--stage", "0", "--sequence", SEQUENCE, "--out", "{tmp}/x.npz"],
@@ -290,7 +266,7 @@ CASES = [
     (design, ["--max-slots", "1", "--starts", "1", "--iterations", "1", "--out", "{run}"], "already holds"),
     (design, ["--max-slots", "1", "--out", "{run}", "--overwrite", "--scenario", "{gamma_subnormal}"],
      "classifier.gamma must be in"),
-    # vecsim.simulate's strict JSON
+    # vecsim.physics.simulate's strict JSON
     (simulate, [*SIM[:5], "{nan_json}", "--out", "{tmp}/x.npz"], "NaN is not a number in strict JSON"),
     (simulate, [*SIM[:5], "{twice_json}", "--out", "{tmp}/x.npz"], "the key 'duration' is given twice in one object"),
     # eval.identify
@@ -485,8 +461,8 @@ def test_ctrl_c_swallowed_inside_the_compiled_step_is_raised_again(deployer):
     back at the next fused simulator step, until the loop has caught one; then no more, and the
     old handler returns. Without a Ctrl-C, nothing is raised."""
     from agents.interrupt import reliable_interrupt
-    from vecsim.core import DeployerCore
-    from vecsim.scenario import load_scenario
+    from vecsim.episodes.core import DeployerCore
+    from vecsim.inputs.scenario import load_scenario
 
     core = DeployerCore(deployer, load_scenario("speed"), 2, seed=0)
     core.reset()
@@ -510,7 +486,7 @@ def test_ctrl_c_swallowed_inside_the_compiled_step_is_raised_again(deployer):
 @pytest.mark.parametrize(
     "module, argv",
     [
-        ("vecsim.simulate", [*SIM, "--out", "x"]),
+        ("vecsim.physics.simulate", [*SIM, "--out", "x"]),
         ("agents.train", ["--num-envs", "0"]),
         ("eval.identify", ["classify", "--run", "nowhere", "--telemetry", "x.csv"]),
         ("eval.robustness", ["--run", "nowhere"]),

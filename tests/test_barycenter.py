@@ -6,7 +6,7 @@ import scipy.optimize
 import torch
 from tslearn.barycenters import softdtw_barycenter as ts_barycenter
 
-from vecsim.barycenter import barycenter_objective, softdtw_barycenter
+from vecsim.softdtw.barycenter import barycenter_objective, softdtw_barycenter
 
 
 def objective(z, X, gamma, weights=None):

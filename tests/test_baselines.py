@@ -4,7 +4,7 @@ import json
 import shutil
 
 from eval.baselines import main
-from vecsim.scenario import load_scenario
+from vecsim.inputs.scenario import load_scenario
 
 COLUMNS = [
     "method",

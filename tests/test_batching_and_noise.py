@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from vecsim.dynamics import Plant, initial_state
-from vecsim.manifest import load_manifest
-from vecsim.noise import Realisation, draw_realisation, measure_rates, scale_noise
-from vecsim.rollout import run_sequence
-from vecsim.sequence import parse_sequence
-from vecsim.simulate import simulate
+from vecsim.inputs.manifest import load_manifest
+from vecsim.inputs.sequence import parse_sequence
+from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.noise import Realisation, draw_realisation, measure_rates, scale_noise
+from vecsim.physics.rollout import run_sequence
+from vecsim.physics.simulate import simulate
 
 F64 = torch.float64
 
@@ -130,7 +130,7 @@ def test_fused_step_equals_the_eager_step_to_round_off(name):
     """The compiled step (torch.compile) runs the same equations: same rates to 1e-12, whatever
     the batch, and the same numbers again for the same seed; also with thrusters given by
     position, whose torque matrix is per spacecraft."""
-    from vecsim.rollout import run_slot
+    from vecsim.physics.rollout import run_slot
 
     manifest = load_manifest(name)
     g = torch.Generator().manual_seed(3)

@@ -5,6 +5,7 @@ import json
 import pytest
 
 from eval.bench.throughput import main
+from tests.helpers import training_flags
 
 
 def test_bench_sim_reports_torch_and_numpy_rates(capsys):
@@ -35,8 +36,7 @@ def test_bench_design_times_the_design_against_the_run(tmp_path, capsys):
     from agents.train import main as train
 
     run = tmp_path / "run"
-    tiny = ["--num-envs", "16", "--n-steps", "4", "--batch-size", "8", "--total-frames", "64"]
-    assert train([*tiny, "--no-progress", "--out", str(run)]) == 0
+    assert train(training_flags(run, num_envs=16, batch_size=8, total_frames=64)) == 0
     capsys.readouterr()
     design = "--max-slots 1 --starts 1 --iterations 2 --realisations 2 --eval-envs 2"
     assert main(["design", "--ppo-run", str(run), "--design-args", design, "--json"]) == 0

@@ -3,7 +3,7 @@
 import json
 
 from eval.classifiers import COLUMNS, main
-from eval.excitations import main as excite
+from eval.excite import main as excite
 
 
 def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch):

@@ -5,13 +5,14 @@ import pytest
 import torch
 from torchrl.envs.utils import step_mdp
 
+from agents.candidates import policy_net
 from agents.collectors import make_collector
-from agents.evaluate import policy_net
 from agents.metrics import read_metrics
 from agents.ppo import make_actor
 from agents.train import build_parser, main, resolve_config
 from agents.trainer import train
-from vecsim.env import DeployerEnv
+from tests.helpers import TWO_COLLECTORS, training_flags
+from vecsim.envs.torchrl import DeployerEnv
 
 
 def test_a_split_batch_draws_the_noise_of_the_whole():
@@ -34,9 +35,7 @@ def test_negative_first_env_is_named():
 
 
 def tiny(out, extra=()):
-    sizes = ["--num-envs", "4", "--num-collectors", "2", "--total-frames", "48", "--n-steps", "4"]
-    rest = ["--batch-size", "8", "--n-epochs", "2", "--eval-envs", "2", "--no-progress"]
-    return [*sizes, *rest, "--out", str(out), *extra]
+    return training_flags(out, *extra, **TWO_COLLECTORS)
 
 
 def test_environments_must_split_evenly(capsys):

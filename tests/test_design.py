@@ -6,20 +6,18 @@ import pytest
 import torch
 
 from agents.design import DesignProblem, bounded, main, within_budget
-from vecsim.action import ActionLayout
-from vecsim.manifest import load_manifest
-from vecsim.scenario import load_scenario
+from vecsim.inputs.action import ActionLayout
+from vecsim.inputs.scenario import load_scenario
 
 
 @pytest.mark.parametrize("distance", ["softdtw", "euclidean", "likelihood"])
-def test_gradients_match_central_differences_through_every_actuator(distance):
+def test_gradients_match_central_differences_through_every_actuator(deployer, distance):
     """Double precision, one slot: d J / d u of a thruster duty (between PWM kinks), a wheel
     voltage and a rod dipole equal central differences, with every distance."""
-    manifest = load_manifest("deployer")
     problem = DesignProblem.build(
-        manifest, load_scenario("speed"), 2, seed=0, smoothing=0.005, distance=distance
+        deployer, load_scenario("speed"), 2, seed=0, smoothing=0.005, distance=distance
     )
-    layout = ActionLayout.of(manifest)
+    layout = ActionLayout.of(deployer)
     low, high = layout.bounds()
     target = torch.full((1, layout.size), 0.5, dtype=torch.float64)
     target[0, layout.thrusters] = torch.tensor([0.3, 0.7, 0.5, 0.1, 0.9, 0.3])  # off the kinks at 0.2 k
@@ -39,9 +37,9 @@ def test_gradients_match_central_differences_through_every_actuator(distance):
 
 
 @pytest.mark.slow
-def test_a_small_design_identifies_and_its_files_round_trip(tmp_path, capsys):
+def test_a_small_design_identifies_and_its_files_round_trip(deployer, tmp_path, capsys):
     from eval.identify import main as identify
-    from vecsim.simulate import main as simulate
+    from vecsim.physics.simulate import main as simulate
 
     out = tmp_path / "design"
     args = ["--max-slots", "1", "--starts", "1", "--iterations", "40", "--no-progress", "--out", str(out)]
@@ -55,17 +53,16 @@ def test_a_small_design_identifies_and_its_files_round_trip(tmp_path, capsys):
     # it identifies all 32 fresh environments (one of them after a second, empty slot of observation)
     assert summary["f1"] == 1.0 and summary["best_slots_designed"] == 1 and summary["slots"] <= 2
     assert summary["arguments"]["max_slots"] == 1 and summary["arguments"]["out"] == str(out)
-    manifest = load_manifest("deployer")
     slots = json.loads((out / "best_sequence.json").read_text())
     for slot in slots:  # within the bounds, exactly
-        for name, (_, lo, hi) in ActionLayout.of(manifest).groups().items():
+        for name, (_, lo, hi) in ActionLayout.of(deployer).groups().items():
             assert all(lo <= v <= hi for v in slot[name])
     telemetry = tmp_path / "t.npz"
     assert simulate(["--manifest", "deployer", "--stage", "2", "--sequence", str(out / "best_sequence.json"),
                      "--realisations", "1", "--seed", "4", "--out", str(telemetry)]) == 0  # fmt: skip
     capsys.readouterr()
     assert identify(["classify", "--run", str(out), "--telemetry", str(telemetry), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["configuration"] == manifest.configurations[2].name
+    assert json.loads(capsys.readouterr().out)["configuration"] == deployer.configurations[2].name
 
 
 def test_bad_arguments_are_refused(tmp_path, capsys):
@@ -83,39 +80,37 @@ def test_bad_arguments_are_refused(tmp_path, capsys):
     assert "argument --budget-s:" in capsys.readouterr().err
 
 
-def test_the_budget_holds_in_the_simulated_on_time():
+def test_the_budget_holds_in_the_simulated_on_time(deployer):
     """``within_budget`` scales every thruster duty by one factor to the budget (T s at full output
     over the sequence, all thrusters) and leaves wheels, rods and a sequence within it as they are;
     the simulated on-time of the scaled sequence is at most T."""
-    from vecsim.sequence import Sequence
-    from vecsim.simulate import simulate
+    from vecsim.inputs.sequence import Sequence
+    from vecsim.physics.simulate import simulate
 
-    manifest = load_manifest("deployer")
-    layout = ActionLayout.of(manifest)
+    layout = ActionLayout.of(deployer)
     low, high = layout.bounds()
     u = torch.randn(3, layout.size, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
     actions = bounded(u, low, high)
-    slot = manifest.simulation.slot_duration
+    slot = deployer.simulation.slot_duration
     full = float(actions[:, layout.thrusters].sum()) * slot
-    scaled = within_budget(actions, manifest, 0.25 * full)
+    scaled = within_budget(actions, deployer, 0.25 * full)
     ratio = scaled[:, layout.thrusters] / actions[:, layout.thrusters]
     torch.testing.assert_close(ratio, torch.full_like(ratio, 0.25))
     assert torch.equal(scaled[:, layout.thrusters.stop :], actions[:, layout.thrusters.stop :])
-    assert torch.equal(within_budget(actions, manifest, 2 * full), actions)
-    assert within_budget(actions, manifest, None) is actions
+    assert torch.equal(within_budget(actions, deployer, 2 * full), actions)
+    assert within_budget(actions, deployer, None) is actions
     sequence = Sequence(actions=scaled.numpy(), durations=[slot] * 3)
-    out = simulate(manifest, 0, sequence, realisations=2, seed=0)
+    out = simulate(deployer, 0, sequence, realisations=2, seed=0)
     assert float(out["thruster_on_time"].sum(-1).max()) <= 0.25 * full + 1e-9
 
 
-def test_a_start_from_a_given_sequence_begins_at_its_objective(tmp_path, capsys):
+def test_a_start_from_a_given_sequence_begins_at_its_objective(deployer, tmp_path, capsys):
     """``optimise`` from given actions starts at their objective (within the margin kept from the
     bounds); ``--init`` refuses a sequence whose slots are not the manifest's."""
     from agents.design import optimise
 
-    manifest = load_manifest("deployer")
-    problem = DesignProblem.build(manifest, load_scenario("speed"), 2, seed=0, smoothing=0.005)
-    layout = ActionLayout.of(manifest)
+    problem = DesignProblem.build(deployer, load_scenario("speed"), 2, seed=0, smoothing=0.005)
+    layout = ActionLayout.of(deployer)
     start = torch.zeros(1, layout.size, dtype=torch.float64)
     start[0, 1] = 1.0  # the +pitch thruster at full duty, everything else off
     with torch.no_grad():

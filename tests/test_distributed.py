@@ -16,7 +16,7 @@ from agents.metrics import read_metrics
 from agents.train import build_parser, distributed_settings, main, resolve_config
 from agents.trainer import train
 from agents.worker import main as worker
-from tests.test_collectors import tiny
+from tests.helpers import TWO_COLLECTORS, training_flags
 
 
 def free_port() -> int:
@@ -34,6 +34,10 @@ def free_port() -> int:
             return port
         except OSError:
             continue
+
+
+def tiny(out, extra=()):
+    return training_flags(out, *extra, **TWO_COLLECTORS)
 
 
 def distributed(out, port, extra=()):

@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from vecsim.dynamics import propagate, rk4_attitude, rotate_to_body
+from vecsim.physics.dynamics import propagate, rk4_attitude, rotate_to_body
 
 
 def quat_multiply(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from eval.excitations import main
-from vecsim.action import ActionLayout, thruster_about
-from vecsim.excitations import KINDS, excitation, nominal_on_time, prbs_bits
-from vecsim.manifest import load_manifest
-from vecsim.simulate import simulate
+from eval.excite import main
+from vecsim.identification.excitations import KINDS, excitation, nominal_on_time, prbs_bits
+from vecsim.inputs.action import ActionLayout, thruster_about
+from vecsim.inputs.manifest import load_manifest
+from vecsim.physics.simulate import simulate
 
 
 @pytest.mark.parametrize("name", ["deployer", "deployer6", "deployer6-single"])
@@ -32,44 +32,41 @@ def test_slots_bounds_and_budget_hold(name, kind):
         assert nominal_on_time(manifest, excitation(kind, manifest, 5, 5.0)) == pytest.approx(5.0)
 
 
-def test_the_patterns_are_the_named_ones():
-    manifest = load_manifest("deployer")
-    layout = ActionLayout.of(manifest)
+def test_the_patterns_are_the_named_ones(deployer):
+    layout = ActionLayout.of(deployer)
     bits = prbs_bits(127 * 2, 1, 0)[:, 0]
     assert bits[:127].sum() == 64 and np.array_equal(bits[:127], bits[127:])  # maximal length: period 127
-    multistep = excitation("3211", manifest, 8, budget_s=70.0)
-    plus, minus = thruster_about(manifest, "+y"), thruster_about(manifest, "-y")
+    multistep = excitation("3211", deployer, 8, budget_s=70.0)
+    plus, minus = thruster_about(deployer, "+y"), thruster_about(deployer, "-y")
     duties = multistep.actions[:, layout.thrusters]
     assert list(duties[:, plus] > 0) == [True, True, True, False, False, True, False, False]
     assert list(duties[:, minus] > 0) == [False, False, False, True, True, False, True, False]
-    pitch = excitation("pitch", manifest, 2, budget_s=10.0).actions[:, layout.thrusters]
+    pitch = excitation("pitch", deployer, 2, budget_s=10.0).actions[:, layout.thrusters]
     assert (pitch[:, plus] == 1.0).all() and pitch.sum() == 2.0
-    chirp = excitation("chirp", manifest, 6)
+    chirp = excitation("chirp", deployer, 6)
     assert not chirp.actions[:, layout.thrusters].any() and np.abs(chirp.actions[:, layout.wheels]).max() <= 1
 
 
-def test_bad_arguments_are_refused_by_name():
-    manifest = load_manifest("deployer")
+def test_bad_arguments_are_refused_by_name(deployer):
     with pytest.raises(ValueError, match="excitation must be one of"):
-        excitation("sine", manifest, 3)
+        excitation("sine", deployer, 3)
     with pytest.raises(ValueError, match="--slots must be in 1..10"):
-        excitation("prbs", manifest, 11)
+        excitation("prbs", deployer, 11)
     with pytest.raises(ValueError, match="3211 fires thrusters: give it a thruster on-time budget"):
-        excitation("3211", manifest, 5)
+        excitation("3211", deployer, 5)
     with pytest.raises(ValueError, match="less than one slot of the shortest pulse"):
-        excitation("prbs", manifest, 10, budget_s=1e-4)
+        excitation("prbs", deployer, 10, budget_s=1e-4)
 
 
-def test_the_folder_reads_like_a_run(tmp_path, capsys):
+def test_the_folder_reads_like_a_run(deployer, tmp_path, capsys):
     from eval.identify import main as identify
 
     out = tmp_path / "prbs"
     assert main(["prbs", "--slots", "4", "--budget-s", "20", "--realisations", "6", "--out", str(out)]) == 0
     assert "prbs: 4 slots, thruster on-time" in capsys.readouterr().out
-    manifest = load_manifest("deployer")
-    np.savez(tmp_path / "t.npz", **simulate(manifest, 1, excitation("prbs", manifest, 4, 20.0), 1, seed=9))
+    np.savez(tmp_path / "t.npz", **simulate(deployer, 1, excitation("prbs", deployer, 4, 20.0), 1, seed=9))
     assert identify(["classify", "--run", str(out), "--telemetry", str(tmp_path / "t.npz"), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["configuration"] == manifest.configurations[1].name
+    assert json.loads(capsys.readouterr().out)["configuration"] == deployer.configurations[1].name
     assert main(["prbs", "--slots", "40", "--out", str(tmp_path / "x")]) == 2
     assert "--slots must be in 1..10" in capsys.readouterr().err
     assert main(["prbs", "--out", str(tmp_path / "x")]) == 2

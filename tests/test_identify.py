@@ -2,20 +2,18 @@
 
 import json
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from eval.identify import main
-from vecsim.calibration import calibrate_classifier
-from vecsim.manifest import load_manifest, parse_manifest, resolve_config_path
-from vecsim.scenario import load_scenario
-from vecsim.sequence import load_sequence
-from vecsim.simulate import simulate
-
-SEQUENCE = Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json"
+from tests.helpers import SEQUENCE
+from vecsim.episodes.calibration import calibrate_classifier
+from vecsim.inputs.manifest import load_manifest, parse_manifest, resolve_config_path
+from vecsim.inputs.scenario import load_scenario
+from vecsim.inputs.sequence import load_sequence
+from vecsim.physics.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +215,7 @@ def test_likelihood_method_identifies_and_flags_a_much_heavier_payload(classifie
 def test_float32_and_jittered_timestamps_give_the_same_series():
     """The soft-DTW path reads float32 or jittered times (within a thousandth of a step) as the
     regular samples they are; 1% jitter is refused, naming the steps."""
-    from vecsim.identification import TelemetryError, telemetry_series
+    from vecsim.identification.classifier import TelemetryError, telemetry_series
 
     t = np.arange(201) * 0.1
     rates = np.random.default_rng(0).normal(0.0, 1e-3, (2, 201, 3))

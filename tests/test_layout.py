@@ -50,22 +50,39 @@ def test_layers_import_downwards_only():
         assert "agents.train" not in _imports(path), path
 
 
-# vecsim's modules from the bottom up: each may import only those before it
-VECSIM_ORDER = [
-    "limits", "files", "cli", "action", "massprops", "manifest", "scenario", "noise", "actuators", "dynamics",
-    "rollout",
-    "sequence", "simulate", "excitations", "inertia_estimation", "multiple_model", "softdtw", "barycenter",
-    "clustering", "scoring", "identification", "clusterers", "core", "calibration", "env", "gym_env",
-]  # fmt: skip
+# vecsim's subpackages from the bottom up: each may import only itself and those before it
+VECSIM_LAYERS = ["inputs", "physics", "softdtw", "identification", "episodes", "envs"]
 
 
-def test_vecsim_modules_import_downwards_only():
-    """manifest -> plant -> rollout -> core -> environments, within vecsim too."""
-    modules = {p.stem for p in (ROOT / "vecsim").glob("*.py")} - {"__init__"}
-    assert modules == set(VECSIM_ORDER), modules ^ set(VECSIM_ORDER)
-    for k, name in enumerate(VECSIM_ORDER):
-        used = {m.split(".")[1] for m in _imports(ROOT / "vecsim" / f"{name}.py") if m.startswith("vecsim.")}
-        assert used <= set(VECSIM_ORDER[:k]), (name, used - set(VECSIM_ORDER[:k]))
+def test_vecsim_subpackages_import_downwards_only():
+    """inputs -> physics -> softdtw -> identification -> episodes -> envs; every module of vecsim
+    lives in one of them, and only envs imports gymnasium or TorchRL."""
+    assert {p.name for p in (ROOT / "vecsim").glob("*.py")} == {"__init__.py"}
+    assert {p.name for p in (ROOT / "vecsim").iterdir() if (p / "__init__.py").is_file()} == set(
+        VECSIM_LAYERS
+    )
+    for k, layer in enumerate(VECSIM_LAYERS):
+        for path in _modules(f"vecsim/{layer}"):
+            imports = _imports(path)
+            used = {m.split(".")[1] for m in imports if m.startswith("vecsim.")}
+            assert used <= set(VECSIM_LAYERS[: k + 1]), (
+                path.relative_to(ROOT),
+                used - set(VECSIM_LAYERS[: k + 1]),
+            )
+            if layer != "envs":
+                assert not {m.split(".")[0] for m in imports} & {"gymnasium", "torchrl"}, path
+
+
+def test_importing_the_physics_imports_neither_gymnasium_nor_torchrl():
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys, vecsim.physics.simulate, vecsim.identification.likelihood, vecsim.episodes.calibration; "
+        "print(sorted({'gymnasium', 'torchrl'} & set(sys.modules)))"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0 and done.stdout.strip() == "[]", (done.stdout, done.stderr)
 
 
 def test_python_version_and_no_hdf5_warning():

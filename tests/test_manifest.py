@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from vecsim.dynamics import Plant
-from vecsim.manifest import ManifestError, load_manifest
-from vecsim.noise import draw_realisation
+from vecsim.inputs.manifest import ManifestError, load_manifest
+from vecsim.physics.dynamics import Plant
+from vecsim.physics.noise import draw_realisation
 
 
 def test_shipped_manifests(deployer):

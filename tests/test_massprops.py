@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vecsim.massprops import (
+from vecsim.inputs.massprops import (
     Box,
     Cylinder,
     PhysicsError,

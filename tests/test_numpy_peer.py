@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from eval.bench.numpy_sim import NumpySpacecraft
-from vecsim.dynamics import Plant, initial_state, wheel_speed
-from vecsim.noise import Realisation, draw_realisation
-from vecsim.rollout import run_slot
+from vecsim.physics.dynamics import Plant, initial_state, wheel_speed
+from vecsim.physics.noise import Realisation, draw_realisation
+from vecsim.physics.rollout import run_slot
 
 
 @pytest.mark.parametrize("fused", [False, True], ids=["eager", "fused"])

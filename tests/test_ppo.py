@@ -31,10 +31,11 @@ from agents.ppo import (
 )
 from agents.train import build_parser, main, resolve_config
 from agents.trainer import train
-from vecsim.core import DeployerCore
-from vecsim.env import DeployerEnv
-from vecsim.manifest import load_manifest
-from vecsim.scenario import load_scenario
+from tests.helpers import training_flags
+from vecsim.envs.torchrl import DeployerEnv
+from vecsim.episodes.core import DeployerCore
+from vecsim.inputs.manifest import load_manifest
+from vecsim.inputs.scenario import load_scenario
 
 CFG = PPOConfig()
 
@@ -166,7 +167,7 @@ def test_an_episode_spanning_two_rollouts_is_one_episode():
     torch.testing.assert_close(first["value_target"][:, -1, 0], expected, rtol=1e-5, atol=1e-6)
 
 
-def test_the_rollouts_best_whole_episodes_are_the_candidates():
+def test_the_rollouts_best_whole_episodes_are_the_candidates(deployer):
     """The candidates after the deterministic sequence are the policy's draws, then the rollout's
     episodes that began and ended in it, by return, their actions clipped to the box as the
     environment fired them, each continued by its own slots again; ``candidate_name`` names them."""
@@ -179,7 +180,7 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
         batch = [b.clone() for b in collector][1]  # the second rollout: some episodes began in the first
     finally:
         collector.shutdown()
-    core = DeployerCore(load_manifest("deployer"), load_scenario("speed"), 2, seed=2)
+    core = DeployerCore(deployer, load_scenario("speed"), 2, seed=2)
     low, high = core.low.cpu(), core.high.cpu()
     whole, spanning = [], 0  # (return, environment, first step, actions), walking each environment's steps
     for e in range(3):
@@ -197,7 +198,7 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
                 start = None
     assert len(whole) >= 3 and spanning >= 1
     whole.sort(key=lambda w: -w[0])
-    from agents.evaluate import (
+    from agents.candidates import (
         candidate_name,
         candidate_sequences,
         policy_actions,
@@ -229,13 +230,13 @@ def test_the_rollouts_best_whole_episodes_are_the_candidates():
                      "the rollout's episode 1 by return", "the rollout's episode 2 by return"]  # fmt: skip
 
 
-def test_policy_draws_are_the_clipped_gaussian_from_their_own_stream():
+def test_policy_draws_are_the_clipped_gaussian_from_their_own_stream(deployer):
     """The policy's fresh draws: the same seed gives the same sequences, torch's stream is left as
     it was (so the training is unchanged), every action lies in the box, and before clipping they
     are the policy's Gaussian (mean and spread per slot within sampling error)."""
-    from agents.evaluate import policy_draws, policy_net
+    from agents.candidates import policy_draws, policy_net
 
-    core = DeployerCore(load_manifest("deployer"), load_scenario("speed"), 1, seed=0)
+    core = DeployerCore(deployer, load_scenario("speed"), 1, seed=0)
     net = policy_net(make_actor(1, len(core.low), PPOConfig()))
     torch.manual_seed(11)
     before = torch.get_rng_state()
@@ -254,16 +255,15 @@ def test_policy_draws_are_the_clipped_gaussian_from_their_own_stream():
     assert torch.allclose(inside[wheels], torch.full_like(inside[wheels], 0.6827), atol=0.03)
 
 
-def test_candidates_dropped_early_change_no_choice():
+def test_candidates_dropped_early_change_no_choice(deployer):
     """A candidate stops being scored once it cannot beat the best before it; the scores of the
     others and the choice are those of scoring every candidate in full, on the same noise."""
-    from agents.evaluate import evaluate_sequence, score_candidates
-    from vecsim.sequence import load_sequence
+    from agents.candidates import evaluate_sequence, score_candidates
+    from vecsim.inputs.sequence import load_sequence
 
-    manifest = load_manifest("deployer")
-    core = DeployerCore(manifest, load_scenario("speed"), 4, seed=5)
+    core = DeployerCore(deployer, load_scenario("speed"), 4, seed=5)
     slots, width = core.max_slots, len(core.low)
-    pitch = load_sequence(Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json", manifest)
+    pitch = load_sequence(Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json", deployer)
     good = torch.zeros(slots, width, dtype=torch.float64)
     good[: len(pitch)] = torch.as_tensor(pitch.actions)
     null = torch.zeros(slots, width, dtype=torch.float64)
@@ -347,7 +347,7 @@ def test_initialisation_matches_sb3():
     assert head.weight.abs().max() < 0.05 and not head.bias.any()  # orthogonal, gain 0.01
 
 
-def test_stored_actions_unclipped_and_applied_actions_clipped():
+def test_stored_actions_unclipped_and_applied_actions_clipped(deployer):
     torch.manual_seed(3)
     env = DeployerEnv(num_envs=4, seed=0)
     actor = make_actor(1, 13, CFG)
@@ -359,7 +359,7 @@ def test_stored_actions_unclipped_and_applied_actions_clipped():
     # what the spacecraft got: a duty of 7 costs what a duty of 1 costs
     costs = []
     for duty in (7.0, 1.0):
-        core = DeployerCore(load_manifest("deployer"), load_scenario("speed"), 1, seed=0)
+        core = DeployerCore(deployer, load_scenario("speed"), 1, seed=0)
         core.reset()
         action = torch.zeros(1, 13, dtype=torch.float64)
         action[0, 1] = duty
@@ -421,8 +421,7 @@ def line_end(line: str) -> str:
 
 
 def tiny_args(out: Path, extra=()):
-    sizes = ["--num-envs", "2", "--total-frames", "24", "--n-steps", "4", "--batch-size", "4"]
-    return [*sizes, "--n-epochs", "2", "--eval-envs", "2", "--no-progress", "--out", str(out), *extra]
+    return training_flags(out, *extra, total_frames=24, n_epochs=2, eval_envs=2)
 
 
 @pytest.mark.slow

@@ -13,10 +13,10 @@ import torch
 import agents.trainer
 from agents.run_folder import ASIDE, DISCARDING, MOVING, RESTORING, RunError, RunFolder, load_run, recover
 from agents.train import main as train
-from eval.excitations import main as excite
-from tests.test_bad_input import TRAIN, checksum, run_command
-from vecsim.cli import UsageError
-from vecsim.manifest import resolve_config_path
+from eval.excite import main as excite
+from tests.helpers import checksum, run_command, training_flags
+from vecsim.inputs.cli import UsageError
+from vecsim.inputs.manifest import resolve_config_path
 
 
 @pytest.fixture
@@ -78,8 +78,14 @@ def test_a_kill_at_any_step_of_an_overwrite_is_undone_by_the_next_command(old_ru
         for name in ("classifier.pt", "best"):
             os.rename(old_run / name, aside / name)
     elif step in (ASIDE, RESTORING):
-        for name in ("config.json", "best_sequence.json", "classifier.pt", "metrics.csv", "checkpoint.pt",
-                     "best"):
+        for name in (
+            "config.json",
+            "best_sequence.json",
+            "classifier.pt",
+            "metrics.csv",
+            "checkpoint.pt",
+            "best",
+        ):
             os.rename(old_run / name, aside / name)
         if step == ASIDE:  # the new run's first files, which never stood
             (old_run / "config.json").write_text("the new run's")
@@ -124,7 +130,7 @@ def test_training_overwrite_that_fails_in_its_first_update_keeps_the_old_run(old
         raise ValueError("Input Y contain NaN or infinite values")
 
     monkeypatch.setattr(agents.trainer, "score_candidates", fail)
-    code, _, err = run_command(train, [*TRAIN, "--out", str(old_run), "--overwrite"])
+    code, _, err = run_command(train, training_flags(old_run, overwrite=True))
     assert code == 2 and "Y contain NaN" in err and "is kept in" in err and "Traceback" not in err, err
     assert checksum(old_run) == before
 
@@ -136,7 +142,7 @@ def test_training_overwrite_stopped_before_its_first_checkpoint_keeps_the_old_ru
         signal.raise_signal(signal.SIGINT)
 
     monkeypatch.setattr(agents.trainer, "score_candidates", press)
-    code, _, err = run_command(train, [*TRAIN, "--out", str(old_run), "--overwrite"])
+    code, _, err = run_command(train, training_flags(old_run, overwrite=True))
     assert code == 130 and "no checkpoint was written yet" in err and "is kept in" in err, err
     assert checksum(old_run) == before
 
@@ -151,7 +157,7 @@ def test_sigterm_stops_training_as_ctrl_c_does(tmp_path, monkeypatch):
 
     monkeypatch.setattr(agents.trainer, "update_line", line_then_terminate)
     out = tmp_path / "run"
-    code, _, err = run_command(train, [*TRAIN, "--total-frames", "32", "--out", str(out)])
+    code, _, err = run_command(train, training_flags(out, total_frames=32))
     assert code == 143 and "stopped by SIGTERM at update 1; --resume continues from update 1" in err, err
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the command's handlers are gone
 
@@ -161,20 +167,16 @@ def test_a_resume_refuses_what_no_longer_belongs_to_its_run(tmp_path):
     scenario = tmp_path / "mine.toml"
     shutil.copy(resolve_config_path("scenarios/speed"), scenario)
     out = tmp_path / "run"
-    assert run_command(train, [*TRAIN, "--scenario", str(scenario), "--out", str(out)])[0] == 0
+    assert run_command(train, training_flags(out, scenario=scenario))[0] == 0
     before = checksum(out)
     scenario.write_text(scenario.read_text().replace("a1 = 0.1 ", "a1 = 0.9 "))
-    code, _, err = run_command(
-        train, [*TRAIN, "--scenario", str(scenario), "--out", str(out), "--resume", "--total-frames", "16"]
-    )
+    code, _, err = run_command(train, training_flags(out, scenario=scenario, resume=True, total_frames=16))
     assert code == 2 and f"the scenario {scenario} has changed since the run started" in err, err
     assert checksum(out) == before
     scenario.write_text(scenario.read_text().replace("a1 = 0.9 ", "a1 = 0.1 ") + "\n# a comment\n")
     (out / "metrics.csv").unlink()  # a comment changes no content; a lost metrics file is refused
     before = checksum(out)
-    code, _, err = run_command(
-        train, [*TRAIN, "--scenario", str(scenario), "--out", str(out), "--resume", "--total-frames", "16"]
-    )
+    code, _, err = run_command(train, training_flags(out, scenario=scenario, resume=True, total_frames=16))
     assert code == 2 and "metrics.csv does not hold a row for every update up to 1 (8 frames)" in err, err
     assert checksum(out) == before  # no summary that says otherwise
 
@@ -206,5 +208,5 @@ def test_a_classifier_in_place_of_a_checkpoint_is_named_so(run_dir, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     shutil.copy(run_dir / "classifier.pt", out / "checkpoint.pt")
-    code, _, err = run_command(train, [*TRAIN, "--out", str(out), "--resume"])
+    code, _, err = run_command(train, training_flags(out, resume=True))
     assert code == 2 and "a classifier (classifier.pt), not a checkpoint" in err, err

@@ -10,8 +10,8 @@ import torch
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.config import RunConfig, make_run_config
 from agents.run_folder import load_run
-from vecsim.manifest import config_reference, load_manifest, resolve_config_path
-from vecsim.scenario import load_scenario
+from vecsim.inputs.manifest import config_reference, load_manifest, resolve_config_path
+from vecsim.inputs.scenario import load_scenario
 
 
 def test_config_reference_names_shipped_files_and_keeps_other_paths(tmp_path):

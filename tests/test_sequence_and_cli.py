@@ -1,15 +1,15 @@
 """Sequence files and the simulation command: documented errors, outputs, round trip."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vecsim.sequence import SequenceError, load_sequence, parse_sequence, sequence_to_json
-from vecsim.simulate import main
+from tests import helpers
+from vecsim.inputs.sequence import SequenceError, load_sequence, parse_sequence, sequence_to_json
+from vecsim.physics.simulate import main
 
-SEQUENCE = str(Path(__file__).parents[1] / "configs" / "sequences" / "thrusters4.json")
+SEQUENCE = str(helpers.SEQUENCE)
 STAGE0 = ["--manifest", "deployer", "--stage", "0", "--sequence", SEQUENCE]
 
 

@@ -9,8 +9,8 @@ from tslearn.metrics import dtw as ts_dtw
 from tslearn.metrics import soft_dtw as ts_soft_dtw
 from tslearn.metrics import soft_dtw_alignment
 
-from vecsim import softdtw
-from vecsim.softdtw import cdist_soft_dtw, cdist_soft_dtw_normalized, soft_dtw
+from vecsim.softdtw import metric as softdtw
+from vecsim.softdtw.metric import cdist_soft_dtw, cdist_soft_dtw_normalized, soft_dtw
 
 BACKENDS = ["torch"] + (["kernel"] if softdtw.KERNEL_BUILT else [])
 GAMMAS = [1e-3, 0.01, 0.1, 1.0, 10.0]
@@ -164,8 +164,8 @@ def test_bad_input_is_named():
 def test_non_finite_series_and_gamma_are_refused_on_both_backends(backend, bad):
     """Both backends refuse, where they used to answer differently (a huge finite number on the
     kernel, NaN on torch); gamma 0 divided by zero and inf gave -inf."""
-    from vecsim.barycenter import softdtw_barycenter
-    from vecsim.clustering import SoftDTWKMeans
+    from vecsim.softdtw.barycenter import softdtw_barycenter
+    from vecsim.softdtw.kmeans import SoftDTWKMeans
 
     if backend == "kernel" and not softdtw.KERNEL_BUILT:
         pytest.skip("the C kernel was not built on this machine")

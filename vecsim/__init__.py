@@ -1,5 +1,6 @@
-"""Batched deployer simulator, soft-DTW clustering and the environments built on them."""
+"""Batched deployer simulator, soft-DTW clustering and the environments built on them.
 
-import gymnasium
-
-gymnasium.register(id="Deployer-v0", entry_point="vecsim.gym_env:DeployerGymEnv")
+The subpackages, from the bottom up (each imports only those before it): ``inputs`` (files, limits,
+the manifest, scenarios, sequences), ``physics``, ``softdtw``, ``identification``, ``episodes``
+(the batched core), ``envs`` (TorchRL and gymnasium; importing it registers ``Deployer-v0``).
+"""

@@ -39,15 +39,15 @@ from tslearn.metrics import soft_dtw as ts_soft_dtw
 from tslearn.metrics import soft_dtw_alignment
 
 from eval.bench.workloads import simulated_responses
-from vecsim import softdtw
-from vecsim.barycenter import barycenter_objective, softdtw_barycenter
-from vecsim.cli import bounded_float, positive_int, seed_int
-from vecsim.clusterers import IncrementalClusterer
-from vecsim.clustering import SoftDTWKMeans
-from vecsim.limits import MAX_GAMMA, MIN_GAMMA
-from vecsim.scenario import Classifier
-from vecsim.scoring import f1_best_permutation
-from vecsim.softdtw import cdist_soft_dtw, soft_dtw
+from vecsim.episodes.labellers import IncrementalClusterer
+from vecsim.inputs.cli import bounded_float, positive_int, seed_int
+from vecsim.inputs.limits import MAX_GAMMA, MIN_GAMMA
+from vecsim.inputs.scenario import Classifier
+from vecsim.softdtw import metric as softdtw
+from vecsim.softdtw.barycenter import barycenter_objective, softdtw_barycenter
+from vecsim.softdtw.f1 import f1_best_permutation
+from vecsim.softdtw.kmeans import SoftDTWKMeans
+from vecsim.softdtw.metric import cdist_soft_dtw, soft_dtw
 
 CASES = ("random", "env", "trace")
 
@@ -155,7 +155,7 @@ def compare_episode(
     """A whole episode's clustering on the environment's workload: the series grow by one slot (5
     samples) per step; tslearn's k-means solves every step of every problem from scratch (the
     paper-style reward), our incremental clusterer carries each problem's clustering from step to
-    step (``vecsim.clusterers``), all problems batched. Times (best of ``repeats``, in turns) and
+    step (``vecsim.episodes.labellers``), all problems batched. Times (best of ``repeats``, in turns) and
     the F1 of both against the true configurations, step by step."""
     X, truth = simulated_responses(
         "deployer", n_problems=n_problems, realisations=10, n_slots=steps, seed=seed

@@ -15,8 +15,8 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from vecsim.action import ActionLayout
-from vecsim.manifest import Manifest
+from vecsim.inputs.action import ActionLayout
+from vecsim.inputs.manifest import Manifest
 
 
 def _motor_matrices(manifest: Manifest, dt: float):
@@ -48,7 +48,7 @@ class NumpySpacecraft:
     """One spacecraft of ``manifest`` with locked-wheel ``inertia`` (3, 3) and its actuation errors.
 
     ``thruster_scale`` (N,), ``wheel_voltage_scale`` (M,), ``dipole_scale`` (3,),
-    ``disturbance_torque`` (3,) N m: as ``vecsim.noise.Realisation`` for one spacecraft. ``com``
+    ``disturbance_torque`` (3,) N m: as ``vecsim.physics.noise.Realisation`` for one spacecraft. ``com``
     (3,) m: its centre of mass, for thrusters given by position.
     """
 

@@ -1,6 +1,6 @@
 """The paper-style reference environment, for comparisons only: numpy and tslearn, one at a time.
 
-``ReferenceDeployerEnv`` is ``vecsim.gym_env.DeployerGymEnv`` (same episode, reward, noise and
+``ReferenceDeployerEnv`` is ``vecsim.envs.gym.DeployerGymEnv`` (same episode, reward, noise and
 random streams) with the two expensive parts done as the paper did them:
 
 * ``NumpySimulator``: each spacecraft integrated on its own by the numpy loop of
@@ -19,10 +19,10 @@ import torch
 from tslearn.clustering import EmptyClusterError, TimeSeriesKMeans
 
 from eval.bench.numpy_sim import NumpySpacecraft
-from vecsim.dynamics import Plant
-from vecsim.gym_env import DeployerGymEnv
-from vecsim.manifest import Manifest, load_manifest
-from vecsim.scenario import Classifier, load_scenario
+from vecsim.envs.gym import DeployerGymEnv
+from vecsim.inputs.manifest import Manifest, load_manifest
+from vecsim.inputs.scenario import Classifier, load_scenario
+from vecsim.physics.dynamics import Plant
 
 ERRORS = ("thruster_scale", "wheel_voltage_scale", "dipole_scale", "disturbance_torque")
 
@@ -52,7 +52,7 @@ class NumpySimulator:
             self.crafts[e] = rows
 
     def run_slot(self, plant, state, action: torch.Tensor, n_steps: int, sample_every: int):
-        """As ``vecsim.core.BatchedSimulator.run_slot``; the torch state is passed through unused."""
+        """As ``vecsim.episodes.core.BatchedSimulator.run_slot``; the torch state is passed through unused."""
         omega, on_time, energy = [], [], []
         for e in range(action.shape[0]):
             act = action[e].cpu().numpy()

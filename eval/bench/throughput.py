@@ -70,16 +70,24 @@ import torch
 from agents.distributed import tcp_port
 from eval.bench.numpy_sim import NumpySpacecraft
 from eval.bench.reference_env import ReferenceDeployerEnv
-from vecsim.action import ActionLayout, thruster_about
-from vecsim.cli import bounded_float, bounded_int, device, number_list, positive_float, positive_int, seed_int
-from vecsim.clusterers import IncrementalClusterer, KMeansClusterer
-from vecsim.core import BatchedSimulator
-from vecsim.dynamics import Plant, initial_state
-from vecsim.limits import MAX_SPACECRAFT
-from vecsim.manifest import ManifestError, load_manifest
-from vecsim.noise import draw_realisation
-from vecsim.rollout import run_slot
-from vecsim.scenario import MODES, ScenarioError, load_scenario
+from vecsim.episodes.core import BatchedSimulator
+from vecsim.episodes.labellers import IncrementalClusterer, KMeansClusterer
+from vecsim.inputs.action import ActionLayout, thruster_about
+from vecsim.inputs.cli import (
+    bounded_float,
+    bounded_int,
+    device,
+    number_list,
+    positive_float,
+    positive_int,
+    seed_int,
+)
+from vecsim.inputs.limits import MAX_SPACECRAFT
+from vecsim.inputs.manifest import ManifestError, load_manifest
+from vecsim.inputs.scenario import MODES, ScenarioError, load_scenario
+from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.noise import draw_realisation
+from vecsim.physics.rollout import run_slot
 
 
 def bench_action(manifest) -> np.ndarray:
@@ -168,7 +176,7 @@ def sim(args) -> dict:
     for batch in args.batches:
         rate = bench_torch_sim(manifest, batch, steps, args.device, args.repeats)
         row = {"batch": batch, "torch_sc_s_per_s": rate, "speedup_vs_numpy": rate / numpy_rate}
-        if args.device == "cpu":  # the fused step is the CPU's (vecsim.core)
+        if args.device == "cpu":  # the fused step is the CPU's (vecsim.episodes.core)
             fused = bench_torch_sim(manifest, batch, steps, args.device, args.repeats, fused=True)
             row.update(fused_sc_s_per_s=fused, fused_speedup_vs_numpy=fused / numpy_rate)
         rows.append(row)
@@ -240,7 +248,7 @@ def bench_deployer_env(num_envs: int, steps: int, scenario: str, manifest: str, 
     "incremental" the shipped default (incremental k-means in float32, the fused step). The first
     step, which compiles the fused step where it is not cached yet, is timed on its own."""
 
-    from vecsim.env import DeployerEnv
+    from vecsim.envs.torchrl import DeployerEnv
 
     scenario = load_scenario(scenario)
     exact = mode == "exact"
@@ -350,10 +358,10 @@ def bench_train(args) -> dict:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from agents.candidates import identifying_sequence, policy_actions
     from agents.config import make_run_config
-    from agents.evaluate import identifying_sequence, policy_actions
     from agents.trainer import train
-    from vecsim.core import DeployerCore
+    from vecsim.episodes.core import DeployerCore
 
     config = make_run_config(scenario=args.scenario, num_envs=16, n_steps=args.n_steps, seed=args.seed,
                              total_frames=10**9, threads=args.threads, eval_envs=8, eval_draws=0)  # fmt: skip
@@ -557,7 +565,7 @@ def transfer_bytes(config) -> dict:
     from torchrl.collectors import Collector
 
     from agents.ppo import make_actor
-    from vecsim.env import DeployerEnv
+    from vecsim.envs.torchrl import DeployerEnv
 
     per = config.num_envs // config.num_collectors
     env = DeployerEnv(per, config.manifest, config.scenario, seed=config.seed)

@@ -2,7 +2,7 @@
 
 ``simulated_responses`` fires one actuation sequence at every candidate configuration of a
 manifest, ``realisations`` noisy spacecraft each, for ``n_problems`` independent draws, and returns
-the classifier's series (``vecsim.identification``: 1 s means of the gyro rates, relative to the
+the classifier's series (``vecsim.identification.classifier``: 1 s means of the gyro rates, relative to the
 first, in mrad/s), with the true configuration of every series.
 """
 
@@ -11,13 +11,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from vecsim.action import ActionLayout, thruster_about
-from vecsim.dynamics import Plant, initial_state
-from vecsim.identification import boxcar_means, relative_series
-from vecsim.manifest import Manifest, load_manifest
-from vecsim.noise import draw_realisation, measure_rates
-from vecsim.rollout import gyro_period_steps, run_sequence
-from vecsim.scenario import Classifier
+from vecsim.identification.classifier import boxcar_means, relative_series
+from vecsim.inputs.action import ActionLayout, thruster_about
+from vecsim.inputs.manifest import Manifest, load_manifest
+from vecsim.inputs.scenario import Classifier
+from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.noise import draw_realisation, measure_rates
+from vecsim.physics.rollout import gyro_period_steps, run_sequence
 
 # one full-duty thruster slot about each of these, in turn: +pitch, +yaw, -pitch, +roll, -yaw, -roll
 WORKLOAD_TORQUES = ("+y", "+z", "-y", "+x", "-z", "-x")

@@ -1,0 +1,1 @@
+"""Batched episodes of the deployer: the core, its labellers, the classifier calibrated on it."""

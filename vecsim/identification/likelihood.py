@@ -1,0 +1,162 @@
+"""Multiple-model identification: which configuration's simulated response explains the telemetry.
+
+For each candidate configuration the commanded sequence is simulated without noise from the
+measured initial rate, and so, in the same batch, is one spacecraft per error source moved by its
+1-sigma from the manifest: each thruster's output, each wheel's voltage, each rod's dipole, each
+axis of the disturbance torque, and each axis of the initial rate (the measured first sample is off
+by the gyro bias and one sample of white noise). Both measured and simulated rates are taken
+relative to their first sample, which cancels the gyro bias. To first order in the errors the
+residual ``r = (w_m - w_m[0]) - (w_sim - w_sim[0])`` over samples 1..T-1 (3 (T - 1) numbers) is
+then Gaussian,
+
+    r ~ N(0, C),    C = sigma^2 I + D D^T,
+
+with ``D`` the response changes of the error sources (3 (T - 1), P). Per axis, the first sample's
+white noise enters every relative sample both as itself and through the initial rate the
+simulation starts from, so one column holds both; the gyro bias moves the initial rate only. The
+log-likelihood uses the Woodbury identity (P x P solves only). The most likely configuration is
+the answer; "unknown" when even its ``r^T C^-1 r`` exceeds the chi-square quantile ``1 - alpha``
+of 3 (T - 1) degrees of freedom.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import torch
+from scipy.stats import chi2
+
+from vecsim.inputs.manifest import Manifest
+from vecsim.inputs.sequence import Sequence
+from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.noise import draw_realisation
+from vecsim.physics.rollout import check_gyro_times, gyro_period_steps, run_sequence
+
+ERROR_SOURCES = (  # realisation field, manifest sigma (noise.<name>), nominal value
+    ("thruster_scale", "thruster_scale_sigma"),
+    ("wheel_voltage_scale", "wheel_voltage_sigma"),
+    ("dipole_scale", "dipole_sigma"),
+    ("disturbance_torque", "disturbance_torque_sigma"),
+)
+
+
+def perturbations(manifest: Manifest) -> list[tuple[str, int, float]]:
+    """(realisation field, index, 1-sigma) of every error source with a sigma above zero, then the
+    initial rate's three axes, moved by the gyro's white noise (or by its bias, without noise): the
+    simulation starts from the measured first sample, off by one sample of noise and the bias."""
+    out = []
+    for field, sigma_name in ERROR_SOURCES:
+        sigma = getattr(manifest.noise, sigma_name)
+        width = {"thruster_scale": manifest.n_thrusters, "wheel_voltage_scale": manifest.n_wheels}.get(
+            field, 3
+        )
+        out += [(field, i, sigma) for i in range(width) if sigma > 0]
+    start = manifest.gyro.noise_sigma or manifest.gyro.bias_sigma
+    return out + [("omega0", i, start) for i in range(3) if start > 0]
+
+
+def simulated_responses(
+    manifest: Manifest, actions: torch.Tensor, durations, configurations, omega0: torch.Tensor,
+    min_on_smoothing: float = 0.0,
+):  # fmt: skip
+    """Body rates (R, C, 1 + P, T, 3) rad/s relative to the first sample: for each of R initial rates
+    omega0 (R, 3) and C configurations, the nominal response to ``actions`` (S, A) over slots of
+    ``durations`` (S,) s, then one per ``perturbations``; and the usage of the same spacecraft
+    (``vecsim.physics.rollout.run_sequence``). Differentiable in ``actions``; ``min_on_smoothing`` > 0
+    takes the thrusters' minimum on-time through its smooth surrogate (``agents.design``)."""
+    moves = perturbations(manifest)
+    R, C, V = len(omega0), len(configurations), 1 + len(moves)
+    shape = (R, C, V)
+    nominal = draw_realisation(manifest, shape, None)
+    fields = {f.name: getattr(nominal, f.name).clone() for f in dataclasses.fields(nominal)}
+    fields["omega0"] = (
+        torch.as_tensor(omega0, dtype=torch.float64)[:, None, None, :].expand(shape + (3,)).clone()
+    )
+    for v, (field, index, sigma) in enumerate(moves, start=1):
+        fields[field][:, :, v, index] += sigma
+    realisation = dataclasses.replace(nominal, **fields)
+    inertia = torch.as_tensor(np.stack([c.massprops.inertia for c in configurations]))[None, :, None]
+    com = torch.as_tensor(np.stack([c.massprops.com for c in configurations]))[None, :, None]
+    plant = dataclasses.replace(
+        Plant.build(manifest, inertia.expand(shape + (3, 3)), realisation, com=com.expand(shape + (3,))),
+        min_on_smoothing=min_on_smoothing,
+    )
+    state = initial_state(plant, realisation.omega0)
+    actions = torch.as_tensor(actions, dtype=torch.float64)
+    _, _, samples, usage = run_sequence(plant, state, actions, durations, gyro_period_steps(manifest))
+    return samples.omega - samples.omega[..., :1, :], usage
+
+
+def residual_model(manifest: Manifest, responses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, float]:
+    """From ``simulated_responses``' rates (..., 1 + P, T, 3): the nominal response over samples
+    1..T-1 (..., L), L = 3 (T - 1), and the factor D (..., L, P') of its error covariance: a
+    measured response r ~ N(nominal, sigma^2 I + D D^T) to first order, sigma^2 the third value."""
+    responses = responses[..., 1:, :]
+    nominal = responses[..., 0, :, :].flatten(-2)
+    D = (responses[..., 1:, :, :] - responses[..., :1, :, :]).flatten(-2).transpose(-1, -2)
+    sigma, bias = manifest.gyro.noise_sigma, manifest.gyro.bias_sigma
+    dims = nominal.shape[-1]
+    if sigma > 0:
+        # the first sample's noise n0 enters every relative sample twice, as -n0 and through the
+        # initial rate the simulation starts from (the omega0 columns, moved by sigma): one column
+        # per axis holds both; the bias moves the initial rate only, in columns of its own
+        first = torch.eye(3, dtype=torch.float64).repeat(dims // 3, 1) * sigma
+        start = D[..., -3:]
+        D = torch.cat([D[..., :-3], start + first, start * (bias / sigma)], -1)
+    return nominal, D, max(sigma, 1e-12) ** 2  # a perfect gyro: the error sources alone
+
+
+def whitened(residual: torch.Tensor, D: torch.Tensor, noise: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """r^T C^-1 r and log det C of residuals (..., L) under C = noise I + D D^T (D (..., L, P)), by
+    the Woodbury identity: P x P solves only."""
+    small = torch.eye(D.shape[-1], dtype=torch.float64) + D.transpose(-1, -2) @ D / noise  # (..., P, P)
+    projected = D.transpose(-1, -2) @ residual[..., None]  # (..., P, 1)
+    quad = (residual**2).sum(-1) / noise - (projected * torch.linalg.solve(small, projected)).sum(
+        (-1, -2)
+    ) / noise**2
+    logdet = residual.shape[-1] * math.log(noise) + torch.linalg.slogdet(small)[1]
+    return quad, logdet
+
+
+def classify_by_likelihood(
+    manifest: Manifest, sequence: Sequence, t: np.ndarray, rates: np.ndarray, alpha: float = 1e-3,
+    configurations=None,
+) -> list[dict]:  # fmt: skip
+    """Per telemetry series (rates (R, T, 3) rad/s at the manifest's gyro rate, t (T,) s from 0):
+    the most likely configuration, "unknown" when its chi-square statistic is beyond the quantile
+    1 - ``alpha``, the statistic and log-likelihood of every candidate (default: every
+    configuration of the manifest)."""
+    configurations = list(manifest.configurations if configurations is None else configurations)
+    names = [c.name for c in configurations]
+    period = 1.0 / manifest.gyro.rate_hz
+    check_gyro_times(t, period)
+    rates = torch.as_tensor(rates, dtype=torch.float64)
+    with torch.no_grad():
+        responses, _ = simulated_responses(
+            manifest, sequence.actions, sequence.durations, configurations, rates[:, 0]
+        )  # (R, C, V, T', 3)
+    if responses.shape[-2] != rates.shape[-2]:
+        raise ValueError(
+            f"the sequence gives {responses.shape[-2]} gyro samples at {manifest.gyro.rate_hz:g} Hz, the "
+            f"telemetry {rates.shape[-2]}: not the telemetry of this sequence"
+        )
+    measured = (rates - rates[:, :1])[:, None, 1:].flatten(-2)  # (R, 1, L): sample 0 is relative to itself
+    nominal, D, noise = residual_model(manifest, responses)  # (R, C, L), (R, C, L, P)
+    dims = nominal.shape[-1]
+    quad, logdet = whitened(measured - nominal, D, noise)
+    loglik = -0.5 * (quad + logdet + dims * math.log(2 * math.pi))  # (R, C)
+    threshold = float(chi2.ppf(1.0 - alpha, dims))
+    results = []
+    for r in range(len(rates)):
+        best = int(torch.argmax(loglik[r]))
+        known = bool(quad[r, best] <= threshold)
+        ranked = sorted(loglik[r].tolist(), reverse=True)
+        results.append({
+            "configuration": names[best] if known else "unknown", "known": known, "nearest": names[best],
+            "margin": ranked[0] - ranked[1] if len(names) > 1 else None,
+            "distances": {n: float(q) for n, q in zip(names, quad[r])}, "threshold": threshold,
+            "log_likelihood": {n: float(v) for n, v in zip(names, loglik[r])},
+        })  # fmt: skip
+    return results

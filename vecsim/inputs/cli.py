@@ -1,0 +1,177 @@
+"""What the commands share about their arguments: typed flags that refuse nonsense by name.
+
+Each function here is an argparse ``type=``: a bad value ends the command before any work with
+``error: argument --flag: ...`` and exit status 2, never a traceback. ``output_file`` and
+``output_dir`` refuse a path that cannot become what is asked (an existing directory where a file
+is meant, a file where a folder is meant, a parent that is a file) before anything is computed;
+``writable_dir`` creates a folder at write time and names the flag when the system refuses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from vecsim.inputs.limits import MAX_SEED
+
+
+class UsageError(ValueError):
+    """An argument that cannot be used, found after parsing; the message names the flag."""
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def seed_int(text: str) -> int:
+    """A seed: an integer in 0..2**31 - 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be in 0..{MAX_SEED}, got {text!r}")
+    return value
+
+
+def bounded_float(high: float, low: float = 0.0):
+    """A finite number > 0, at least ``low`` and at most ``high`` (gamma: beyond 1e6 every soft-DTW
+    is one number; a subnormal one divides to infinity)."""
+
+    def parse(text: str) -> float:
+        value = positive_float(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be at most {high:g}, got {text!r}")
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be at least {low:g}, got {text!r}")
+        return value
+
+    return parse
+
+
+def bounded_int(high: int):
+    """An integer in 1..``high``."""
+
+    def parse(text: str) -> int:
+        value = positive_int(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be at most {high}, got {text!r}")
+        return value
+
+    return parse
+
+
+def number_list(kind=float, bounds: tuple | None = None):
+    """Comma-separated finite numbers > 0 (``kind`` float or int), at least one; with ``bounds``
+    (low, high), each within them."""
+
+    def parse(text: str) -> list:
+        try:
+            values = [kind(v) for v in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be comma-separated numbers, got {text!r}") from None
+        if not values or not all(math.isfinite(v) and v > 0 for v in values):
+            raise argparse.ArgumentTypeError(f"must be finite numbers > 0, got {text!r}")
+        if bounds is not None and not all(bounds[0] <= v <= bounds[1] for v in values):
+            raise argparse.ArgumentTypeError(f"must each be in [{bounds[0]:g}, {bounds[1]:g}], got {text!r}")
+        return values
+
+    return parse
+
+
+def device(text: str) -> str:
+    """A torch device that exists on this machine: ``cpu``, ``cuda`` or ``cuda:N``."""
+    import torch
+
+    try:
+        parsed = torch.device(text)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a torch device (cpu, cuda, cuda:0, ...)") from None
+    if parsed.type == "cuda" and not torch.cuda.is_available():
+        raise argparse.ArgumentTypeError(f"{text}: CUDA is not available on this machine")
+    if parsed.type not in ("cpu", "cuda"):
+        raise argparse.ArgumentTypeError(f"{text}: only cpu and cuda devices are supported")
+    return text
+
+
+def _parent_problem(path: Path) -> str | None:
+    for parent in path.parents:
+        if parent.exists():
+            return None if parent.is_dir() else f"{parent} is a file, not a folder"
+    return None
+
+
+def input_file(text: str) -> Path:
+    """An existing file (not a folder)."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a directory, not a file")
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"{text}: no such file")
+    return path
+
+
+def input_dir(text: str) -> Path:
+    """An existing folder (a training run's)."""
+    path = Path(text)
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(
+            f"{text}: no such folder" if not path.exists() else f"{text} is a file, not a folder"
+        )
+    return path
+
+
+def output_file(*suffixes: str):
+    """A file to write, ending in one of ``suffixes``: not a folder, with no file among its parents."""
+
+    def parse(text: str) -> Path:
+        path = Path(text)
+        if suffixes and path.suffix.lower() not in suffixes:
+            raise argparse.ArgumentTypeError(f"{text} must end in {' or '.join(suffixes)}")
+        if path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text} is a directory, not a file")
+        problem = _parent_problem(path)
+        if problem:
+            raise argparse.ArgumentTypeError(f"{text}: {problem}")
+        return path
+
+    return parse
+
+
+def output_dir(text: str) -> Path:
+    """A folder to write into: absent (it is created) or a folder, with no file among its parents."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+    problem = _parent_problem(path)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{text}: {problem}")
+    return path
+
+
+def writable_dir(path: Path, flag: str) -> Path:
+    """Create ``path`` (and its parents); a refusal of the system is a UsageError naming ``flag``."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"{flag} {path}: cannot create the folder ({err.strerror})") from None
+    return path

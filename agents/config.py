@@ -15,7 +15,9 @@ import typing
 from dataclasses import dataclass, field, fields
 
 from vecsim.episodes.core import DeployerCore
+from vecsim.inputs.cli import integer_flag, number_flag
 from vecsim.inputs.files import check_table, typed_value
+from vecsim.inputs.limits import MAX_CANDIDATES, MAX_FRAMES
 from vecsim.inputs.manifest import config_reference, load_manifest
 from vecsim.inputs.scenario import ScenarioError, load_scenario
 
@@ -89,14 +91,15 @@ def number_or_none(text: str):
     if text.strip().lower() == "none":
         return "none"
     try:
-        return float(text)
-    except ValueError:
+        return number_flag(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"must be a number or none, got {text!r}") from None
 
 
 def flag_type(name: str):
-    """The argparse type of PPO field ``name``: its type, or ``number_or_none`` for an optional float."""
-    return number_or_none if TYPES[name] == float | None else TYPES[name]
+    """The argparse type of PPO field ``name``: ``number_flag``, ``integer_flag``, or
+    ``number_or_none`` for an optional float."""
+    return {float | None: number_or_none, float: number_flag, int: integer_flag}.get(TYPES[name], TYPES[name])
 
 
 def _typed(name: str, value, where: str):
@@ -213,6 +216,11 @@ def make_run_config(
     for key, value in counts.items():
         if value < 1:
             raise ValueError(f"--{key} must be >= 1, got {value!r}")
+    if total_frames > MAX_FRAMES:
+        raise ValueError(f"--total-frames must be at most {MAX_FRAMES:.0e} (years here), got {total_frames}")
+    for flag, value in (("--eval-candidates", eval_candidates), ("--eval-draws", eval_draws)):
+        if value > MAX_CANDIDATES:
+            raise ValueError(f"{flag} must be at most {MAX_CANDIDATES} (scored every update), got {value}")
     if eval_candidates < 0:
         raise ValueError(f"--eval-candidates must be >= 0, got {eval_candidates!r}")
     if eval_draws < 0:

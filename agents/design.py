@@ -64,7 +64,9 @@ from vecsim.episodes.core import DeployerCore
 from vecsim.identification.classifier import boxcar_means, relative_series
 from vecsim.identification.likelihood import residual_model, simulated_responses, whitened
 from vecsim.inputs.action import ActionLayout
-from vecsim.inputs.cli import UsageError, output_dir, positive_float, positive_int, seed_int
+from vecsim.inputs.cli import UsageError, bounded_int, output_dir, positive_float, positive_int, seed_int
+from vecsim.inputs.files import replacing, write_text
+from vecsim.inputs.limits import MIN_REALISATIONS
 from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
 from vecsim.inputs.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
 from vecsim.inputs.sequence import load_sequence, sequence_to_json
@@ -274,7 +276,7 @@ def design(args, folder: RunFolder) -> dict:
                "wall_s": wall, "arguments": arguments(args)}  # fmt: skip
     with folder:  # a run that --overwrite replaces stays until every new file is written
         write_outputs(args, manifest, scenario, sequence, classifier, rows)
-        (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_text(args.out / "summary.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -303,8 +305,8 @@ def write_outputs(args, manifest, scenario, sequence, classifier, rows) -> None:
     config = make_run_config(
         scenario=scenario.source, manifest=manifest.source, seed=args.seed, eval_envs=args.eval_envs
     )
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
-    (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
+    write_text(out / "config.json", json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    write_text(out / "best_sequence.json", json.dumps(sequence_to_json(sequence, manifest), indent=2))
     classifier.save(out / "classifier.pt")
     with open(out / "design.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=COLUMNS)
@@ -324,7 +326,8 @@ def write_outputs(args, manifest, scenario, sequence, classifier, rows) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "objective.png", dpi=100)
+    with replacing(out / "objective.png") as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
     plot_actuators(sequence, ActionLayout.of(manifest), out / "actuators.png", title)
 
@@ -365,8 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--lr", type=positive_float, default=0.2, help="Adam step size on u (default 0.2)")
     parser.add_argument(
-        "--realisations", type=positive_int, default=6,
-        help="noisy spacecraft per configuration in the objective (default 6)",
+        "--realisations", type=bounded_int(10_000, MIN_REALISATIONS), default=6,
+        help=f"noisy spacecraft per configuration in the objective, {MIN_REALISATIONS}..10000 (default 6)",
     )  # fmt: skip
     parser.add_argument(
         "--distance", choices=("softdtw", "euclidean", "likelihood"), default="softdtw",

@@ -16,8 +16,14 @@ folder (``recover``):
     .old-run.restoring   the new run's files are removed: move the old ones back
     .old-run.discarding  the new run stands: delete the old one
 
-A symbolic link among the run's files is moved and removed as a link (what it points to is never
-touched); what cannot be moved is refused by its path before anything is moved.
+Each of these folders holds the file ``.made-by-overwrite``: one without it is not taken for
+ours (a user's folder of that name is refused by path, never emptied or deleted). A symbolic link
+among the run's files is moved and removed as a link (what it points to is never touched); what
+cannot be moved is refused by its path before anything is moved. A run that fails or is stopped
+before it stands leaves nothing of its own: its files are removed (a folder the command created,
+too), so that the same command can be given again. ``--resume`` refuses a run whose files include
+a symbolic link, since a resumed run rewrites its files in place, and a link would carry that
+into another folder.
 
 **Reading** (``load_run``): ``config.json`` (the run's manifest and scenario), ``best_sequence.json``
 and ``classifier.pt``, checked to belong together: the classifier was calibrated for this sequence,
@@ -51,6 +57,7 @@ RUN_FILES = (  # everything a command writes into a run folder (training, design
 ASIDE = ".old-run"
 MOVING, RESTORING, DISCARDING = f"{ASIDE}.moving", f"{ASIDE}.restoring", f"{ASIDE}.discarding"
 STEPS = (MOVING, ASIDE, RESTORING, DISCARDING)
+MARK = ".made-by-overwrite"  # inside every step folder: it is ours
 
 
 class RunError(ValueError):
@@ -75,6 +82,17 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
+def _held(step: Path) -> list[str]:
+    """The run files in a step folder (its mark aside)."""
+    return sorted(set(os.listdir(step)) - {MARK})
+
+
+def _drop(step: Path) -> None:
+    """Remove an emptied step folder and its mark."""
+    (step / MARK).unlink(missing_ok=True)
+    step.rmdir()
+
+
 def _move_all(source: Path, target: Path, names: list[str]) -> None:
     """Rename each of ``names`` from ``source`` into ``target``; never over an existing entry."""
     for name in names:
@@ -83,6 +101,19 @@ def _move_all(source: Path, target: Path, names: list[str]) -> None:
                 f"{target / name} and {source / name} both exist: move one away by hand (nothing was deleted)"
             )
         os.rename(source / name, target / name)
+
+
+def _refuse_links(out: Path) -> None:
+    """Refuse (UsageError) to resume a run whose files, or best/'s, include a symbolic link."""
+    names = [out / name for name in _entries(out)]
+    if _real_dir(out / "best"):
+        names += sorted((out / "best").iterdir())
+    for path in names:
+        if path.is_symlink():
+            raise UsageError(
+                f"--resume: {path} is a symbolic link (to {os.readlink(path)}): a resumed run rewrites its "
+                "files in place, which would write into another folder; replace the link with a copy"
+            )
 
 
 def _check_removable(out: Path, names: list[str]) -> None:
@@ -103,22 +134,26 @@ def recover(out: Path) -> str | None:
     note for the user when an earlier run was put back, else None."""
     for step in STEPS:
         path = out / step
-        if os.path.lexists(path) and not _real_dir(path):
-            raise UsageError(f"{path} is not a folder this tool made: move it away, then run again")
+        if _real_dir(path) and not os.listdir(path):
+            path.rmdir()  # made by a command killed before it marked it: nothing was moved yet
+        elif os.path.lexists(path) and not (_real_dir(path) and (path / MARK).is_file()):
+            raise UsageError(
+                f"{path} is not a folder this tool made (it lacks {MARK}): move it away, then run again"
+            )
     if (out / DISCARDING).exists():
         shutil.rmtree(out / DISCARDING)
     restored = False
     if (out / MOVING).exists():  # the old files are split between out and the aside folder
-        _move_all(out / MOVING, out, sorted(os.listdir(out / MOVING)))
-        (out / MOVING).rmdir()
+        _move_all(out / MOVING, out, _held(out / MOVING))
+        _drop(out / MOVING)
         restored = True
     if (out / ASIDE).exists():  # every run file in out is the new run's, which never stood
         for name in _entries(out):
             _remove(out / name)
         os.rename(out / ASIDE, out / RESTORING)
     if (out / RESTORING).exists():
-        _move_all(out / RESTORING, out, sorted(os.listdir(out / RESTORING)))
-        (out / RESTORING).rmdir()
+        _move_all(out / RESTORING, out, _held(out / RESTORING))
+        _drop(out / RESTORING)
         restored = True
     if restored:
         return f"note: {out}: put back the run that an interrupted --overwrite had moved aside"
@@ -139,6 +174,8 @@ class RunFolder:
     def __init__(self, out: Path, *, overwrite: bool = False, resume: bool = False, flag: str = "--out"):
         self.out, self.overwrite, self.resume, self.flag = Path(out), overwrite, resume, flag
         self.aside = False  # the old run's files lie in OUT/.old-run
+        self.stood = False  # the new run stands (``stand``): a failure from here on keeps it
+        self.created = False  # the folder did not exist before this command
         self.restored = False
         self.note = None
 
@@ -152,6 +189,8 @@ class RunFolder:
             if self.note:
                 print(self.note, file=sys.stderr)
         held = sorted(os.listdir(out)) if out.is_dir() else []
+        if self.resume:
+            _refuse_links(out)
         if held and not (self.resume or self.overwrite):
             more = ", ..." if len(held) > 4 else ""
             resume = "--resume to continue that run, " if self._resumable() else ""
@@ -163,17 +202,18 @@ class RunFolder:
     def __enter__(self) -> RunFolder:
         out = self.out
         self.check()
+        self.created = not os.path.lexists(out)
         writable_dir(out, self.flag)
         old = _entries(out) if self.overwrite else []
         if old:
             _check_removable(out, old)
             (out / MOVING).mkdir()
+            (out / MOVING / MARK).write_text("the run that --overwrite replaces, until the new one stands\n")
             try:
                 _move_all(out, out / MOVING, old)
             except OSError as err:
-                moved = sorted(os.listdir(out / MOVING))
-                _move_all(out / MOVING, out, moved)
-                (out / MOVING).rmdir()
+                _move_all(out / MOVING, out, _held(out / MOVING))
+                _drop(out / MOVING)
                 raise UsageError(
                     f"--overwrite: cannot move {err.filename} aside ({err.strerror}); nothing was changed"
                 ) from None
@@ -186,6 +226,7 @@ class RunFolder:
 
     def stand(self) -> None:
         """The new run stands: delete the old one (a failure to delete is reported, not raised)."""
+        self.stood = True
         if not self.aside:
             return
         os.rename(self.out / ASIDE, self.out / DISCARDING)
@@ -200,16 +241,19 @@ class RunFolder:
             )
 
     def __exit__(self, kind, error, traceback) -> bool:
-        if self.aside:
-            if kind is None:
-                self.stand()
-            else:  # the new run never stood: the old one comes back
-                for name in _entries(self.out):
-                    _remove(self.out / name)
-                os.rename(self.out / ASIDE, self.out / RESTORING)
-                _move_all(self.out / RESTORING, self.out, sorted(os.listdir(self.out / RESTORING)))
-                (self.out / RESTORING).rmdir()
+        out = self.out
+        if kind is None:
+            self.stand()
+        elif not (self.stood or self.resume):  # the new run never stood: nothing of it stays
+            for name in _entries(out):
+                _remove(out / name)
+            if self.aside:  # and the old one comes back
+                os.rename(out / ASIDE, out / RESTORING)
+                _move_all(out / RESTORING, out, _held(out / RESTORING))
+                _drop(out / RESTORING)
                 self.aside, self.restored = False, True
+            elif self.created and out.is_dir() and not os.listdir(out):
+                out.rmdir()
         return False
 
 
@@ -286,6 +330,11 @@ def _check_classifier(folder, classifier, manifest, scenario, sequence, expected
         raise RunError(
             f"{folder / 'best_sequence.json'} is not the sequence that {folder / 'classifier.pt'} was "
             "calibrated for: not the files of one run"
+        )
+    if classifier.sequence and abs(classifier.duration - float(sum(sequence.durations))) > 1e-9:
+        raise RunError(
+            f"{folder / 'classifier.pt'} reads {classifier.duration:g} s of response, but its sequence lasts "
+            f"{float(sum(sequence.durations)):g} s: not the files of one run"
         )
     made = classifier.calibration
     named = config_reference(scenario.source, "scenario")

@@ -22,7 +22,7 @@ from agents.config import FLAGS, RunConfig, flag_type, make_run_config
 from agents.distributed import Distributed, WorkerLost, default_port, tcp_port
 from agents.run_folder import RunFolder
 from agents.trainer import TrainingInterrupted, train
-from vecsim.inputs.cli import UsageError, device, output_dir, positive_float, seed_int
+from vecsim.inputs.cli import UsageError, device, integer_flag, output_dir, positive_float, seed_int
 from vecsim.inputs.manifest import ManifestError
 from vecsim.inputs.scenario import ScenarioError
 
@@ -35,7 +35,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     default = {k: p.default for k, p in inspect.signature(make_run_config).parameters.items()}
     parser.add_argument(
-        "--num-envs", type=int, default=default["num_envs"], help="batched environments (default %(default)s)"
+        "--num-envs",
+        type=integer_flag,
+        default=default["num_envs"],
+        help="batched environments (default %(default)s)",
     )
     parser.add_argument(
         "--scenario",
@@ -48,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="deployer, deployer6, or a manifest TOML file (default %(default)s)",
     )
     parser.add_argument(
-        "--total-frames", type=int, default=None,
+        "--total-frames", type=integer_flag, default=None,
         help="environment steps in all (default: the scenario's ppo.total_frames)",
     )  # fmt: skip
     parser.add_argument(
@@ -80,12 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument(
         "--checkpoint-every",
-        type=int,
+        type=integer_flag,
         default=default["checkpoint_every"],
         help="updates between checkpoints (default %(default)s)",
     )
     parser.add_argument(
-        "--num-collectors", type=int, default=default["num_collectors"],
+        "--num-collectors", type=integer_flag, default=default["num_collectors"],
         help="collector workers: N splits --num-envs over N workers (local backend: 1 collects in this "
         "process)",
     )  # fmt: skip
@@ -116,26 +119,26 @@ def build_parser() -> argparse.ArgumentParser:
         "naming it (a host cut off from the network sends no error; default 3600)",
     )  # fmt: skip
     parser.add_argument(
-        "--threads", type=int, default=default["threads"],
+        "--threads", type=integer_flag, default=default["threads"],
         help="torch threads of each process that steps environments (default %(default)s: at 16 "
         "environments one thread steps faster than two, docs/BENCHMARKS.md; use --num-collectors "
         "for more cores). Other counts round some sums otherwise: the numbers move in their last digits",
     )  # fmt: skip
     parser.add_argument(
         "--eval-envs",
-        type=int,
+        type=integer_flag,
         default=default["eval_envs"],
         help="fixed environments that score the candidate sequences after every update, which "
         "chooses the best sequence (default %(default)s)",
     )
     parser.add_argument(
-        "--eval-candidates", type=int, default=default["eval_candidates"],
+        "--eval-candidates", type=integer_flag, default=default["eval_candidates"],
         help="the rollout's best whole episodes scored after every update beside the deterministic "
         "sequence, as candidates for the best sequence (default %(default)s; with --eval-draws 0, "
         "0 scores the deterministic sequence only, as SB3's EvalCallback)",
     )  # fmt: skip
     parser.add_argument(
-        "--eval-draws", type=int, default=default["eval_draws"],
+        "--eval-draws", type=integer_flag, default=default["eval_draws"],
         help="whole sequences drawn afresh from the policy after every update and scored as "
         "candidates too, from their own random stream, so the training is unchanged (default %(default)s)",
     )  # fmt: skip
@@ -204,6 +207,8 @@ def rollout_note(config: RunConfig, origin: str) -> str | None:
 
 def check_resume(out: Path, resume: bool) -> None:
     """``--resume`` needs a checkpoint in ``out`` (UsageError)."""
+    if resume and (out / "checkpoint.pt").is_dir():
+        raise UsageError(f"--resume: {out / 'checkpoint.pt'} is a directory, not a checkpoint")
     if resume and not (out / "checkpoint.pt").is_file():
         raise UsageError(f"--resume: {out} holds no checkpoint.pt to continue from")
 

@@ -75,6 +75,7 @@ from agents.ppo import (
 from vecsim.envs.torchrl import DeployerEnv
 from vecsim.episodes.calibration import calibrate_classifier
 from vecsim.episodes.core import DeployerCore
+from vecsim.inputs.files import write_text
 from vecsim.inputs.manifest import load_manifest
 from vecsim.inputs.scenario import load_scenario
 from vecsim.inputs.sequence import sequence_to_json
@@ -226,7 +227,7 @@ def _train(
                 f"frames) that {out / 'checkpoint.pt'} has trained ({len(rows)} rows): the run's metrics "
                 "were lost or replaced, so its summary could not be written; start a new run (--overwrite)"
             )
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    write_text(out / "config.json", json.dumps(config.to_dict(), indent=2, sort_keys=True))
     if best is not None:
         write_best(out, best, config)  # best/ as of the checkpoint, whatever a killed run left there
     checkpointed = update
@@ -367,7 +368,7 @@ def finish(config: RunConfig, out: Path, rows: list[dict], best: dict) -> dict:
         manifest, scenario, sequence, realisations=scenario.classifier.realisations
     )
     for folder in (out / "best", out):
-        (folder / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
+        write_text(folder / "best_sequence.json", json.dumps(sequence_to_json(sequence, manifest), indent=2))
         classifier.save(folder / "classifier.pt")
     title = f"{out.name} ({scenario.name}, {manifest.name})"
     plot_reward(rows, out / "reward.png", title)
@@ -383,5 +384,5 @@ def finish(config: RunConfig, out: Path, rows: list[dict], best: dict) -> dict:
         **score,
         "held_out_accuracy": classifier.calibration["held_out_accuracy"],
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text(out / "summary.json", json.dumps(summary, indent=2))
     return summary

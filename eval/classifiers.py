@@ -30,7 +30,7 @@ from eval.robustness import wilson
 from vecsim.identification.classifier import telemetry_series
 from vecsim.identification.least_squares import classify_telemetry
 from vecsim.identification.likelihood import classify_by_likelihood
-from vecsim.inputs.cli import UsageError, input_dir, number_list, positive_int, seed_int
+from vecsim.inputs.cli import UsageError, bounded_int, input_dir, number_list, seed_int
 from vecsim.inputs.scenario import candidate_stages
 from vecsim.physics.noise import scale_noise
 from vecsim.physics.simulate import simulate
@@ -102,7 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
         "disturbance torque (actuation), or both together (default both); the other stays at 1x",
     )  # fmt: skip
     parser.add_argument(
-        "--series", type=positive_int, default=10, help="responses per configuration (default 10)"
+        "--series",
+        type=bounded_int(10_000),
+        default=10,
+        help="responses per configuration, 1..10000 (default 10)",
     )
     parser.add_argument(
         "--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)} (default all)"
@@ -121,6 +124,8 @@ def main(argv=None) -> int:
         unknown = [m for m in methods if m not in METHODS]
         if unknown or not methods:
             raise UsageError(f"--methods: {unknown or methods} not among {', '.join(METHODS)}")
+        if len(set(methods)) < len(methods):
+            raise UsageError(f"--methods: {args.methods!r} names a method twice (it would be counted twice)")
         if 1.0 not in args.noise:
             raise UsageError("--noise must include 1 (the sequence's usage is measured there)")
         rows = [

@@ -23,12 +23,15 @@ from vecsim.episodes.calibration import calibrate_classifier
 from vecsim.identification.excitations import KINDS, excitation, nominal_on_time
 from vecsim.inputs.cli import (
     UsageError,
+    bounded_int,
     input_file,
     output_dir,
     positive_float,
     positive_int,
     seed_int,
 )
+from vecsim.inputs.files import write_text
+from vecsim.inputs.limits import MIN_REALISATIONS
 from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
 from vecsim.inputs.scenario import ScenarioError, load_scenario
 from vecsim.inputs.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
@@ -37,8 +40,8 @@ from vecsim.inputs.sequence import Sequence, SequenceError, load_sequence, seque
 def write_folder(out: Path, manifest: Manifest, scenario: str, sequence: Sequence, realisations: int) -> None:
     """``out``: config.json, best_sequence.json and classifier.pt (module docstring)."""
     config = make_run_config(scenario=scenario, manifest=manifest.source)
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True))
-    (out / "best_sequence.json").write_text(json.dumps(sequence_to_json(sequence, manifest), indent=2))
+    write_text(out / "config.json", json.dumps(config.to_dict(), indent=2, sort_keys=True))
+    write_text(out / "best_sequence.json", json.dumps(sequence_to_json(sequence, manifest), indent=2))
     classifier = calibrate_classifier(manifest, load_scenario(scenario), sequence, realisations=realisations)
     classifier.save(out / "classifier.pt")
 
@@ -62,8 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--axis", choices=("x", "y", "z"), default="y", help="3211: the body axis (default y)"
     )
     parser.add_argument(
-        "--realisations", type=positive_int, default=20,
-        help="noisy responses per configuration that calibrate the classifier (default 20)",
+        "--realisations", type=bounded_int(10_000, MIN_REALISATIONS), default=20,
+        help=f"noisy responses per configuration that calibrate the classifier, {MIN_REALISATIONS}..10000 "
+        "(default 20)",
     )  # fmt: skip
     parser.add_argument(
         "--out", type=output_dir, required=True,

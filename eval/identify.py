@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.run_folder import RunError, TrainedRun, load_run
+from agents.run_folder import RUN_FILES, RunError, TrainedRun, load_run
 from vecsim.identification.classifier import (
     BarycenterClassifier,
     ClassifierError,
@@ -59,10 +59,11 @@ from vecsim.inputs.cli import (
     input_file,
     output_file,
     positive_float,
+    replaceable,
     writable_dir,
 )
 from vecsim.inputs.files import read_csv_columns
-from vecsim.inputs.limits import MAX_GAMMA, MAX_GYRO_RATE, MIN_GAMMA, RATE_SCALE_RANGE
+from vecsim.inputs.limits import MAX_GAMMA, MAX_GYRO_RATE, MAX_SERIES, MIN_GAMMA, RATE_SCALE_RANGE
 from vecsim.inputs.manifest import ManifestError, load_manifest, reachable_rate
 from vecsim.inputs.scenario import load_scenario
 from vecsim.inputs.sequence import SequenceError, parse_sequence
@@ -178,6 +179,31 @@ def check_rates(path, t: np.ndarray, rates: np.ndarray, bound: float, why: str) 
         )
 
 
+def check_recorded_by(path: Path, run: TrainedRun | None, classifier: BarycenterClassifier) -> None:
+    """An npz of ``vecsim.physics.simulate`` names the manifest it was simulated with (its
+    content digest): say so where it is not the run's, or the classifier's calibration's (an
+    off-nominal spacecraft simulated on purpose, or the recording of another one). A CSV carries
+    no such name."""
+    if path.suffix.lower() != ".npz":
+        return
+    with np.load(path, allow_pickle=False) as data:  # read_telemetry has read it already
+        if "manifest_digest" not in data.files:
+            return
+        name = str(data["manifest"]) if "manifest" in data.files else "?"
+        digest = str(data["manifest_digest"])
+    if run is not None:
+        expected, whose = run.manifest.digest, f"{run.manifest.name}, the run's"
+    else:
+        expected = classifier.calibration.get("manifest_digest")
+        whose = f"{classifier.calibration.get('manifest', '?')}, the classifier's"
+    if expected and digest != expected:
+        print(
+            f"note: {path}: simulated with the manifest {name} (content {digest}), not with {whose} "
+            f"({expected}): a spacecraft other than the one the classifier knows",
+            file=sys.stderr,
+        )
+
+
 def recording_manifest(run: TrainedRun | None, classifier: BarycenterClassifier):
     """The manifest the telemetry should come from: the run's, or the one the classifier was
     calibrated on where it still loads; None for a classifier fitted from telemetry alone."""
@@ -193,6 +219,18 @@ def recording_manifest(run: TrainedRun | None, classifier: BarycenterClassifier)
 MIN_RESPONSES = 2  # per configuration, for ``fit``: one response has no spread to widen the threshold by
 
 
+def check_output(path: Path, overwrite: bool) -> None:
+    """Refuse (UsageError) an existing ``--out`` without ``--overwrite``, and a file of a run
+    folder's own (``checkpoint.pt``, ``classifier.pt``, ... beside a ``config.json``) even with it:
+    the run's command writes those, and a classifier put there would no longer belong to the run."""
+    if (path.parent / "config.json").is_file() and path.name in RUN_FILES:
+        raise UsageError(
+            f"--out {path}: {path.name} is a file of the run in {path.parent}, which its own command writes; "
+            "give another --out"
+        )
+    replaceable(path, overwrite, "--out")
+
+
 def fit(args) -> int:
     """``fit``: one barycenter per label of the telemetry files, written to ``--out``."""
     if len(args.labels) != len(args.telemetry):
@@ -204,7 +242,22 @@ def fit(args) -> int:
         raise UsageError(
             f"--labels: a configuration name is printable text of at most 100 characters, got {odd[0]!r}"
         )
+    check_output(args.out, args.overwrite)
+    if len(set(args.labels)) < 2:
+        raise UsageError(
+            "--labels: a classifier tells configurations apart, so it needs at least 2; got only "
+            f"{args.labels[0]!r}"
+        )
+    files = [path.resolve() for path in args.telemetry]
+    twice = [args.telemetry[k] for k, path in enumerate(files) if path in files[:k]]
+    if twice:
+        raise UsageError(f"--telemetry: {twice[0]} is given twice: a copy of a response is not a second one")
     samples = args.duration * args.sample_hz
+    if not samples <= MAX_SERIES:
+        raise UsageError(
+            f"--duration {args.duration:g} s at --sample-hz {args.sample_hz:g} is {samples:g} classifier "
+            f"samples; at most {MAX_SERIES:,} (soft-DTW costs their square)"
+        )
     if abs(samples - round(samples)) > 1e-9 * max(1.0, samples) or round(samples) < 1:
         raise UsageError(
             f"--duration {args.duration:g} s is not a whole number of classifier samples at --sample-hz "
@@ -228,6 +281,11 @@ def fit(args) -> int:
         raise TelemetryError(f"all telemetry must give series of one length, got {sorted(lengths)}")
     X = torch.cat([s for parts in groups.values() for s in parts])
     y = [label for label, parts in groups.items() for s in parts for _ in range(len(s))]
+    if len(torch.unique(X.flatten(1), dim=0)) < len(X):
+        raise TelemetryError(
+            "--telemetry: two of the responses are identical to the last digit: a copy of a recording is "
+            "not a second response (noise makes every real one differ)"
+        )
     try:
         classifier = BarycenterClassifier.fit(
             X, y, gamma=args.gamma, sample_hz=args.sample_hz, rate_scale=args.rate_scale,
@@ -345,6 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
         "mrad/s)",
     )  # fmt: skip
     p.add_argument("--out", type=output_file(".pt"), required=True, help="classifier file to write (.pt)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     return parser
 
 
@@ -365,6 +424,7 @@ def main(argv=None) -> int:
         run = load_run(args.run) if args.run is not None else None  # its files must belong together
         classifier = run.classifier if run is not None else BarycenterClassifier.load(args.classifier)
         t, rates = read_telemetry(args.telemetry)
+        check_recorded_by(args.telemetry, run, classifier)
         manifest = recording_manifest(run, classifier)
         if manifest is not None:
             bound = reachable_rate(manifest, float(t[-1] - t[0]))

@@ -31,6 +31,7 @@ from agents.run_folder import RunError, load_run
 from vecsim.episodes.calibration import sequence_responses
 from vecsim.inputs.action import AXES, ActionLayout
 from vecsim.inputs.cli import UsageError, input_dir, output_dir, positive_int, seed_int, writable_dir
+from vecsim.inputs.files import replacing
 
 
 def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: str, path: Path) -> None:
@@ -51,7 +52,8 @@ def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: s
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with replacing(path) as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
 
 
@@ -73,8 +75,8 @@ def main(argv=None) -> int:
     try:
         run = load_run(args.run)
         rows = read_metrics(args.run / "metrics.csv")  # [] when there is none; load_run checked it
-        out = writable_dir(args.out or args.run, "--out")
         series, _ = sequence_responses(run.manifest, run.scenario, run.sequence, args.realisations, args.seed)
+        out = writable_dir(args.out or args.run, "--out")
         clf = run.classifier
         name = f"{args.run.resolve().name} ({run.scenario.name}, {run.manifest.name})"
         paths = {

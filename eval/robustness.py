@@ -23,11 +23,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from agents.figures import pyplot
 from agents.run_folder import RunError, TrainedRun, load_run
 from vecsim.episodes.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
-from vecsim.inputs.cli import UsageError, input_dir, number_list, output_dir, positive_int, writable_dir
+from vecsim.inputs.cli import UsageError, bounded_int, input_dir, number_list, output_dir, writable_dir
+from vecsim.inputs.files import replacing
 from vecsim.inputs.limits import NOISE_MULTIPLIER_RANGE
 from vecsim.physics.noise import scale_noise
 
@@ -50,11 +52,14 @@ def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
         )
     realisations = int(classifier.calibration["realisations"])
     rows = []
+    # on stderr, and only where it is a terminal
+    bar = tqdm(total=2 * len(multipliers) * seeds, unit="draw", disable=None, leave=False)
     for kind in ("sensor", "actuation"):
         for factor in multipliers:
             noisy = scale_noise(manifest, **{kind: factor})
             correct = total = 0
             for k in range(seeds):
+                bar.update()
                 seed = classifier.calibration["seed"] + HELD_OUT_SEED_OFFSET + 1000 * k
                 series, _ = sequence_responses(noisy, scenario, sequence, realisations, seed)
                 flat = series.reshape(-1, *series.shape[2:])
@@ -65,6 +70,7 @@ def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
             low, high = wilson(correct, total)
             rows.append({"kind": kind, "multiplier": factor, "responses": total, "correct": correct,
                          "accuracy": correct / total, "ci_low": low, "ci_high": high})  # fmt: skip
+    bar.close()
     return rows
 
 
@@ -89,7 +95,8 @@ def plot(rows: list[dict], out: Path, name: str) -> None:
         ax.set_title(f"{title}: {name}")
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        fig.savefig(out / f"robustness_{kind}.png", dpi=100)
+        with replacing(out / f"robustness_{kind}.png") as tmp:
+            fig.savefig(tmp, dpi=100)
         plt.close(fig)
 
 
@@ -102,7 +109,10 @@ def main(argv=None) -> int:
         f"{NOISE_MULTIPLIER_RANGE[1]:g}] (default 1,1.5,2,3,4,5)",
     )  # fmt: skip
     parser.add_argument(
-        "--seeds", type=positive_int, default=5, help="independent draws per multiplier (default 5)"
+        "--seeds",
+        type=bounded_int(1000),
+        default=5,
+        help="independent draws per multiplier, 1..1000 (default 5)",
     )
     parser.add_argument(
         "--out", type=output_dir, default=None, help="output folder (default: the run folder)"
@@ -112,7 +122,7 @@ def main(argv=None) -> int:
         run = load_run(args.run)
         rows = sweep(run, args.multipliers, args.seeds)
         out = writable_dir(args.out or args.run, "--out")
-        with open(out / "robustness.csv", "w", newline="") as handle:
+        with replacing(out / "robustness.csv") as tmp, open(tmp, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=COLUMNS)
             writer.writeheader()
             writer.writerows(rows)

@@ -24,6 +24,7 @@ from agents.train import main as train
 from eval.baselines import main as baselines
 from eval.bench.compare_softdtw import main as compare
 from eval.bench.throughput import main as bench
+from eval.classifiers import main as classifiers
 from eval.excite import main as excite
 from eval.identify import main as identify
 from eval.plots import main as plots
@@ -38,7 +39,21 @@ SEQUENCE = str(helpers.SEQUENCE)
 SIM = ["--manifest", "deployer", "--stage", "0", "--sequence", SEQUENCE]
 TRAIN = training_flags()
 CLASSIFY = ["classify", "--run", "{run}", "--telemetry"]
-FIT = ["fit", "--telemetry", "{telemetry}", "--labels", "a", "--out", "{tmp}/c.pt"]
+FIT = [
+    "fit",
+    "--telemetry",
+    "{tel1}",
+    "{tel2}",
+    "{tel3}",
+    "{tel4}",
+    "--labels",
+    "a",
+    "a",
+    "b",
+    "b",
+    "--out",
+    "{tmp}/c.pt",
+]
 
 
 def _manifest_with(tmp: Path, name: str, old: str, new: str) -> str:
@@ -88,6 +103,11 @@ def bad(tmp_path_factory, run_dir_module):
     rows = "".join(f"{v:.1f},0,0,0\n" for v in t)
     (tmp / "telemetry.csv").write_text("t,wx,wy,wz\n" + rows)
     files["telemetry"] = str(tmp / "telemetry.csv")
+    for k in range(1, 5):  # four distinct responses: a rate about x rising at k micro-rad/s each second
+        (tmp / f"tel{k}.csv").write_text("t,wx,wy,wz\n" + "".join(f"{v:.1f},{k * v:.3f}e-6,0,0\n" for v in t))
+        files[f"tel{k}"] = str(tmp / f"tel{k}.csv")
+    (tmp / "copy_of_tel1.csv").write_bytes((tmp / "tel1.csv").read_bytes())
+    files["copy_of_tel1"] = str(tmp / "copy_of_tel1.csv")
     files["huge_slot"] = _manifest_with(tmp, "huge_slot", "slot_duration = 5.0", "slot_duration = 1e308")
     files["wild_rate"] = _manifest_with(tmp, "wild_rate", "omega0_sigma = 1.0e-4", "omega0_sigma = 1.0")
     files["huge_int"] = _manifest_with(tmp, "huge_int", "max_slots = 10", "max_slots = 1" + "0" * 5000)
@@ -118,6 +138,7 @@ def bad(tmp_path_factory, run_dir_module):
         (tmp / f"{name}.toml").write_text(speed.replace(old, new))
         files[name] = str(tmp / f"{name}.toml")
     for name, old, new in (("gamma_subnormal", "gamma = 0.1 ", "gamma = 5e-324 "),
+                           ("realis1", "realisations = 10 ", "realisations = 1 "),
                            ("rate_scale_tiny", "rate_scale = 1000.0", "rate_scale = 1e-300"),
                            ("a1_negative", "a1 = 0.1 ", "a1 = -0.1 "), ("a3_zero", "a3 = 0.5 ", "a3 = 0.0 "),
                            ("a2_subnormal", "a2 = 0.1 ", "a2 = 5e-324 ")):  # fmt: skip
@@ -253,19 +274,39 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--seed", "-1"], "argument --seed: must be in 0..2147483647"),
     (train, [*TRAIN, "--out", "{tmp}/missing", "--resume"], "holds no checkpoint.pt to continue from"),
     (train, [*TRAIN, "--out", "{run}", "--overwrite", "--scenario", "{gamma_subnormal}"],
-     "classifier.gamma must be in [1e-06, 1e+06], got 5e-324"),
+     "classifier.gamma must be finite and at most 1e+09 in magnitude, not subnormal, got 5e-324"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{rate_scale_tiny}"], "classifier.rate_scale must be in [0.001, 1e+09]"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a1_negative}"], "reward.a1 must be 0 or in [1e-06, 1e+06], got -0.1"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a2_subnormal}"], "reward.a2 must be 0 or in [1e-06, 1e+06]"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a2_subnormal}"], "reward.a2 must be finite and at most 1e+09 in magnitude, not subnormal"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{a3_zero}"], "reward.a3 must be > 0"),
     (train, [*TRAIN, "--out", "{tmp}/t2", "--resume"], "holds no checkpoint.pt to continue from"),
     # runs of another kind: an existing folder needs --overwrite
     (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{run}"], "already holds"),
+    (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{tmp}/e1", "--realisations", "1"],
+     "argument --realisations: must be at least 2, got '1'"),
+    (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{tmp}/e1", "--scenario", "{realis1}"],
+     "classifier.realisations must be in 2..10000, got 1"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{realis1}"], "classifier.realisations must be in 2..10000, got 1"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--gamma", "5e-324"], "argument --gamma: must be 0 or at least 2.23e-308"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "1_6"], "argument --num-envs: must be an integer, got '1_6'"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--total-frames", "99999999999999999999"], "--total-frames must be at most 1e+10"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-draws", "100000"], "--eval-draws must be at most 1000"),
+    (train, [*TRAIN, "--out", "{tmp}/ctl\x1b[31m"], "holds a control character; give a printable path"),
+    (train, [*TRAIN, "--out", "{tmp}/new\nline"], "holds a control character; give a printable path"),
+    (design, ["--max-slots", "1", "--out", "{tmp}/d1", "--realisations", "1"], "argument --realisations: must be at least 2"),
+    (simulate, [*SIM, "--out", "{two_npz}"], "--out {two_npz} exists: give --overwrite to replace it"),
+    (simulate, [*SIM, "--out", "{tmp}/s.npz", "--plot", "{afile}.png", "--stage", "x"], "argument --stage: must be an integer"),
+    (robustness, ["--run", "{run}", "--multipliers", "1_0"], "argument --multipliers: must be comma-separated numbers"),
+    (robustness, ["--run", "{run}", "--multipliers", "1,2,1"], "argument --multipliers: must not repeat a value"),
+    (robustness, ["--run", "{run}", "--seeds", "99999999999"], "argument --seeds: must be at most 1000"),
+    (classifiers, ["--runs", "{run}", "--methods", "softdtw,softdtw"], "--methods: 'softdtw,softdtw' names a method twice"),
+    (classifiers, ["--runs", "{run}", "--noise", "1,1"], "argument --noise: must not repeat a value"),
+    (classifiers, ["--runs", "{run}", "--series", "100000000"], "argument --series: must be at most 10000"),
     (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{run}", "--overwrite", "--scenario", "{a3_zero}"],
      "reward.a3 must be > 0"),
     (design, ["--max-slots", "1", "--starts", "1", "--iterations", "1", "--out", "{run}"], "already holds"),
     (design, ["--max-slots", "1", "--out", "{run}", "--overwrite", "--scenario", "{gamma_subnormal}"],
-     "classifier.gamma must be in"),
+     "classifier.gamma must be finite and at most 1e+09 in magnitude, not subnormal"),
     # vecsim.physics.simulate's strict JSON
     (simulate, [*SIM[:5], "{nan_json}", "--out", "{tmp}/x.npz"], "NaN is not a number in strict JSON"),
     (simulate, [*SIM[:5], "{twice_json}", "--out", "{tmp}/x.npz"], "the key 'duration' is given twice in one object"),
@@ -278,11 +319,20 @@ CASES = [
      "it is a training checkpoint (checkpoint.pt), not a classifier"),
     (identify, [*FIT, "--duration", "20", "--gamma", "5e-324"], "argument --gamma: must be at least 1e-06"),
     (identify, [*FIT, "--duration", "20", "--rate-scale", "5e-324"], "argument --rate-scale: must be at least 0.001"),
-    (identify, [*FIT, "--duration", "20", "--labels", "a\x1b[31m"], "a configuration name is printable text"),
+    (identify, [*FIT, "--duration", "20", "--labels", "a\x1b[31m", "a", "b", "b"], "a configuration name is printable text"),
     (identify, ["fit", "--telemetry", "{telemetry}", "{telemetry}", "{telemetry}", "{telemetry}", "--labels", "a", "a", "b",
-                "b", "--duration", "20", "--out", "{tmp}/c.pt"], "cannot tell the configurations apart"),
-    (identify, ["fit", "--telemetry", "{telemetry}", "{telemetry}", "--labels", "a", "a", "--duration", "20",
-                "--gamma", "1e6", "--out", "{tmp}/c.pt"], "cannot tell the configurations apart"),
+                "b", "--duration", "20", "--out", "{tmp}/c.pt"], "--telemetry: {telemetry} is given twice"),
+    (identify, ["fit", "--telemetry", "{tel1}", "{copy_of_tel1}", "{tel3}", "{tel4}", "--labels", "a", "a", "b",
+                "b", "--duration", "20", "--out", "{tmp}/c.pt"], "two of the responses are identical"),
+    (identify, ["fit", "--telemetry", "{tel1}", "{tel2}", "--labels", "a", "a", "--duration", "20", "--out", "{tmp}/c.pt"],
+     "a classifier tells configurations apart, so it needs at least 2; got only 'a'"),
+    (identify, [*FIT[:-1], "{run}/classifier.pt", "--duration", "20"], "classifier.pt is a file of the run in"),
+    (identify, [*FIT[:-1], "{run}/classifier.pt", "--duration", "20", "--overwrite"], "classifier.pt is a file of the run in"),
+    (identify, [*FIT[:-1], "{checkpoint}", "--duration", "20"], "--out {checkpoint} exists: give --overwrite"),
+    (identify, [*FIT, "--duration", "5", "--sample-hz", "1e8"], "5e+08 classifier samples; at most 100,000"),
+    (identify, [*FIT, "--duration", "1e9", "--sample-hz", "2"], "2e+09 classifier samples; at most 100,000"),
+    (identify, [*FIT, "--duration", "1e308"], "argument --duration: must be at most 1e+09"),
+    (identify, [*FIT, "--duration", "20", "--sample-hz", "5e-324"], "argument --sample-hz: must be at least 2.23e-308"),
     (identify, [*CLASSIFY, "{adir}"], "argument --telemetry: {adir} is a directory"),
     (identify, [*CLASSIFY, "{R0}"], "holds no series"),
     (identify, [*CLASSIFY, "{bigfield}"], "not a readable telemetry CSV (field larger than field limit"),
@@ -292,9 +342,9 @@ CASES = [
     (identify, ["classify", "--classifier", "{format_true}", "--telemetry", "{telemetry}"], "not a classifier of this tool (format True)"),
     (identify, ["classify", "--classifier", "{gamma_huge}", "--telemetry", "{telemetry}"], "gamma must be in [1e-06, 1e+06], got 1e+300"),
     (identify, ["classify", "--classifier", "{seed_bad}", "--telemetry", "{telemetry}"], "calibration seed must be an integer"),
-    (identify, [*FIT, "--duration", "20", "--labels", ""], "a configuration name must not be empty"),
-    (identify, ["fit", "--telemetry", "{telemetry}", "{telemetry}", "--labels", "a", "a", "--out", "/sys/x.pt",
-                "--duration", "20"], "cannot"),  # fmt: skip
+    (identify, [*FIT, "--duration", "20", "--labels", "", "a", "b", "b"], "a configuration name must not be empty"),
+    (identify, ["fit", "--telemetry", "{tel1}", "{tel2}", "{tel3}", "{tel4}", "--labels", "a", "a", "b", "b", "--out",
+                "/sys/x.pt", "--duration", "20"], "cannot"),  # fmt: skip
     (identify, [*CLASSIFY, "{latin1_csv}"], "not a text file in UTF-8"),
     (identify, [*CLASSIFY, "{corrupt_npz}"], "not an npz archive (numpy.savez writes a zip file)"),
     (identify, [*CLASSIFY, "{text_npz}"], "not an npz archive (numpy.savez writes a zip file)"),

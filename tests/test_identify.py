@@ -51,7 +51,9 @@ def test_off_manifest_payload_is_unknown(classifiers, tmp_path, capsys):
     heavy = parse_manifest(data, source="heavy.toml")
     telemetry = write_npz(tmp_path / "heavy.npz", heavy, 0, sequence, seed=5)
     assert main(["classify", "--classifier", str(path), "--telemetry", str(telemetry), "--json"]) == 0
-    result = json.loads(capsys.readouterr().out)
+    said = capsys.readouterr()
+    assert "note: " in said.err and "simulated with the manifest deployer (content " in said.err
+    result = json.loads(said.out)
     assert result["configuration"] == "unknown" and not result["known"]
     assert min(result["distances"].values()) > result["threshold"]
 
@@ -137,13 +139,15 @@ def test_fit_refuses_mismatched_labels_and_writes_nothing(classifiers, tmp_path,
     assert main(args) == 2
     assert "1 telemetry files but 2 labels" in capsys.readouterr().err
     assert not out.exists()
-    args = ["fit", "--telemetry", str(telemetry), "--labels", "a", "--duration", "40", "--out", str(out)]
+    other = write_npz(tmp_path / "b.npz", manifest, 1, sequence, seed=2)
+    args = ["fit", "--telemetry", str(telemetry), str(other), "--labels", "a", "b", "--duration", "40",
+            "--out", str(out)]  # fmt: skip
     assert main(args) == 2
     assert "but the sequence runs from 0 to 40 s" in capsys.readouterr().err
     assert not out.exists()
     # one response of a configuration gives no spread for the open-set threshold
-    other = write_npz(tmp_path / "b.npz", manifest, 1, sequence, seed=2)
-    args = ["fit", "--telemetry", str(telemetry), str(telemetry), str(other), "--labels", "a", "a", "b",
+    again = write_npz(tmp_path / "a2.npz", manifest, 0, sequence, seed=3)
+    args = ["fit", "--telemetry", str(telemetry), str(again), str(other), "--labels", "a", "a", "b",
             "--duration", "20", "--out", str(out)]  # fmt: skip
     assert main(args) == 2
     assert "--labels: responses per configuration {'b': 1}; the open-set threshold needs at least 2" in (

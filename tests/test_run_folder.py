@@ -11,7 +11,17 @@ import pytest
 import torch
 
 import agents.trainer
-from agents.run_folder import ASIDE, DISCARDING, MOVING, RESTORING, RunError, RunFolder, load_run, recover
+from agents.run_folder import (
+    ASIDE,
+    DISCARDING,
+    MARK,
+    MOVING,
+    RESTORING,
+    RunError,
+    RunFolder,
+    load_run,
+    recover,
+)
 from agents.train import main as train
 from eval.excite import main as excite
 from tests.helpers import checksum, run_command, training_flags
@@ -74,6 +84,7 @@ def test_a_kill_at_any_step_of_an_overwrite_is_undone_by_the_next_command(old_ru
     old = checksum(old_run)
     aside = old_run / step
     aside.mkdir()
+    (aside / MARK).write_text("as RunFolder marks it")
     if step == MOVING:  # killed halfway through moving the old files aside
         for name in ("classifier.pt", "best"):
             os.rename(old_run / name, aside / name)
@@ -100,10 +111,48 @@ def test_a_kill_at_any_step_of_an_overwrite_is_undone_by_the_next_command(old_ru
         assert checksum(old_run) == old
 
 
-def test_a_step_name_that_is_not_a_folder_of_ours_is_refused(old_run):
-    (old_run / ASIDE).write_text("planted")
-    with pytest.raises(UsageError, match=r"\.old-run is not a folder this tool made"):
+@pytest.mark.parametrize("step", [MOVING, ASIDE, RESTORING, DISCARDING])
+def test_a_step_name_that_is_not_a_folder_of_ours_is_refused_and_kept(old_run, step):
+    """A file, or a folder of the user's (no mark), under a step's name is never emptied or
+    deleted, and the run beside it is left as it is; an empty one is a kill before the mark."""
+    (old_run / step).write_text("planted")
+    with pytest.raises(UsageError, match=rf"{step} is not a folder this tool made"):
         RunFolder(old_run, overwrite=True).check()
+    (old_run / step).unlink()
+    (old_run / step).mkdir()
+    (old_run / step / "summary.json").write_text('{"mine": 1}')
+    before = checksum(old_run)
+    with pytest.raises(UsageError, match=rf"{step} is not a folder this tool made \(it lacks {MARK}\)"):
+        RunFolder(old_run, resume=True).check()
+    assert checksum(old_run) == before
+    (old_run / step / "summary.json").unlink()
+    assert recover(old_run) is None and not (old_run / step).exists()
+
+
+def test_a_resume_refuses_a_link_among_the_run_files(run_dir, elsewhere):
+    (run_dir / "checkpoint.pt").write_bytes(b"a checkpoint")
+    (run_dir / "best").mkdir()
+    (run_dir / "best" / "classifier.pt").symlink_to(elsewhere / "other.pt")
+    with pytest.raises(UsageError, match=r"--resume: .*best/classifier.pt is a symbolic link \(to "):
+        RunFolder(run_dir, resume=True).check()
+    os.unlink(run_dir / "best" / "classifier.pt")
+    os.rename(run_dir / "config.json", elsewhere / "config.json")
+    (run_dir / "config.json").symlink_to(elsewhere / "config.json")
+    with pytest.raises(UsageError, match=r"--resume: .*config.json is a symbolic link"):
+        RunFolder(run_dir, resume=True).check()
+
+
+def test_a_failing_new_run_leaves_nothing_behind(tmp_path):
+    out = tmp_path / "new"
+    with pytest.raises(RuntimeError), RunFolder(out):
+        (out / "config.json").write_text("the new run's")
+        raise RuntimeError("the first update failed")
+    assert not out.exists()
+    (out / "sub").mkdir(parents=True)
+    with pytest.raises(RuntimeError), RunFolder(out / "sub"):
+        (out / "sub" / "tb").mkdir()
+        raise RuntimeError("the first update failed")
+    assert sorted(os.listdir(out)) == ["sub"] and not os.listdir(out / "sub")  # it was there before
 
 
 def test_what_cannot_be_moved_aside_is_refused_before_anything_moves(old_run, monkeypatch):

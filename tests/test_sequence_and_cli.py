@@ -89,7 +89,7 @@ def test_simulate_command_writes_the_documented_npz(tmp_path, capsys):
         assert data[key].shape == shape, key
     assert png.stat().st_size > 10_000
     # --omega0 and --no-noise: a nominal run from the given rate
-    assert main(args + ["--out", str(out), "--no-noise", "--omega0", "0.001,0,0"]) == 0
+    assert main(args + ["--out", str(out), "--overwrite", "--no-noise", "--omega0", "0.001,0,0"]) == 0
     data = np.load(out)
     np.testing.assert_allclose(data["omega_true"][:, 0], [[0.001, 0.0, 0.0]] * 3, atol=1e-15)
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from vecsim.inputs.files import replacing
 from vecsim.inputs.limits import MAX_GAMMA, MAX_SEED, MIN_GAMMA, RATE_SCALE_RANGE, SAMPLING_RTOL
 from vecsim.softdtw.barycenter import softdtw_barycenter
 from vecsim.softdtw.metric import cdist_soft_dtw
@@ -211,6 +212,10 @@ class BarycenterClassifier:
             raise OSError(f"{path}: cannot write the classifier ({str(err).splitlines()[0][:200]})") from None
 
     def _save(self, path) -> None:
+        with replacing(path) as tmp:
+            self._write(tmp)
+
+    def _write(self, path) -> None:
         torch.save(
             {"format": FORMAT, "configurations": list(self.configurations), "barycenters": self.barycenters,
              "gamma": self.gamma, "sample_hz": self.sample_hz, "rate_scale": self.rate_scale,

@@ -11,19 +11,64 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import re
+import sys
 from pathlib import Path
 
-from vecsim.inputs.limits import MAX_SEED
+from vecsim.inputs.files import DECIMAL
+from vecsim.inputs.limits import MAX_MAGNITUDE, MAX_SEED
+
+INTEGER = re.compile(r"\s*[+-]?\d+\s*")
+NON_FINITE = ("nan", "inf", "infinity")  # read, so that the range checks can name them
 
 
 class UsageError(ValueError):
     """An argument that cannot be used, found after parsing; the message names the flag."""
 
 
+def decimal(text: str) -> float:
+    """``text`` as a float when it is a decimal number, or nan or inf (for the caller's range
+    check to refuse by name); else ValueError. Python's float() also reads ``1_000``, which a
+    flag should not mean."""
+    if DECIMAL.fullmatch(text) or text.strip().lower().lstrip("+-") in NON_FINITE:
+        return float(text)
+    raise ValueError(f"not a decimal number: {text!r}")
+
+
+def integer(text: str) -> int:
+    """``text`` as an int when it is decimal digits with an optional sign; else ValueError."""
+    if INTEGER.fullmatch(text):
+        return int(text)
+    raise ValueError(f"not an integer: {text!r}")
+
+
+def number_flag(text: str) -> float:
+    """A float flag's value: a decimal number (nan and inf too, for the range checks to name),
+    not subnormal."""
+    try:
+        value = decimal(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if value != 0 and abs(value) < sys.float_info.min:
+        raise argparse.ArgumentTypeError(
+            f"must be 0 or at least {sys.float_info.min:.3g} in size, got {text!r}"
+        )
+    return value
+
+
+def integer_flag(text: str) -> int:
+    """An int flag's value: decimal digits (not ``1_000``)."""
+    try:
+        return integer(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+
+
 def positive_int(text: str) -> int:
     """An integer >= 1."""
     try:
-        value = int(text)
+        value = integer(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
     if value < 1:
@@ -31,10 +76,9 @@ def positive_int(text: str) -> int:
     return value
 
 
-def positive_float(text: str) -> float:
-    """A finite number > 0."""
+def _finite_positive(text: str) -> float:
     try:
-        value = float(text)
+        value = decimal(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
     if not (math.isfinite(value) and value > 0):
@@ -42,10 +86,20 @@ def positive_float(text: str) -> float:
     return value
 
 
+def positive_float(text: str) -> float:
+    """A finite number > 0, of normal size (not subnormal, at most MAX_MAGNITUDE)."""
+    value = _finite_positive(text)
+    if value < sys.float_info.min:  # subnormal: it divides to infinity and multiplies to nothing
+        raise argparse.ArgumentTypeError(f"must be at least {sys.float_info.min:.3g}, got {text!r}")
+    if value > MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_MAGNITUDE:g}, got {text!r}")
+    return value
+
+
 def seed_int(text: str) -> int:
     """A seed: an integer in 0..2**31 - 1."""
     try:
-        value = int(text)
+        value = integer(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
     if not 0 <= value <= MAX_SEED:
@@ -58,41 +112,51 @@ def bounded_float(high: float, low: float = 0.0):
     is one number; a subnormal one divides to infinity)."""
 
     def parse(text: str) -> float:
-        value = positive_float(text)
+        value = _finite_positive(text)
         if value > high:
             raise argparse.ArgumentTypeError(f"must be at most {high:g}, got {text!r}")
         if value < low:
             raise argparse.ArgumentTypeError(f"must be at least {low:g}, got {text!r}")
-        return value
+        return positive_float(text)  # and of normal size
 
     return parse
 
 
-def bounded_int(high: int):
-    """An integer in 1..``high``."""
+def bounded_int(high: int, low: int = 1):
+    """An integer in ``low``..``high`` (low >= 1)."""
 
     def parse(text: str) -> int:
         value = positive_int(text)
-        if value > high:
-            raise argparse.ArgumentTypeError(f"must be at most {high}, got {text!r}")
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(
+                f"must be at most {high}, got {text!r}"
+                if value > high
+                else f"must be at least {low}, got {text!r}"
+            )
         return value
 
     return parse
 
 
 def number_list(kind=float, bounds: tuple | None = None):
-    """Comma-separated finite numbers > 0 (``kind`` float or int), at least one; with ``bounds``
-    (low, high), each within them."""
+    """Comma-separated finite numbers > 0 (``kind`` float or int), at least one, none twice (a
+    value given twice would be counted twice); with ``bounds`` (low, high), each within them."""
 
     def parse(text: str) -> list:
         try:
-            values = [kind(v) for v in text.split(",")]
+            values = [(decimal if kind is float else integer)(v) for v in text.split(",")]
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be comma-separated numbers, got {text!r}") from None
         if not values or not all(math.isfinite(v) and v > 0 for v in values):
             raise argparse.ArgumentTypeError(f"must be finite numbers > 0, got {text!r}")
         if bounds is not None and not all(bounds[0] <= v <= bounds[1] for v in values):
             raise argparse.ArgumentTypeError(f"must each be in [{bounds[0]:g}, {bounds[1]:g}], got {text!r}")
+        if not all(sys.float_info.min <= v <= MAX_MAGNITUDE for v in values):
+            raise argparse.ArgumentTypeError(
+                f"must each be in [{sys.float_info.min:.3g}, {MAX_MAGNITUDE:g}], got {text!r}"
+            )
+        if len(set(values)) < len(values):
+            raise argparse.ArgumentTypeError(f"must not repeat a value, got {text!r}")
         return values
 
     return parse
@@ -110,6 +174,14 @@ def device(text: str) -> str:
         raise argparse.ArgumentTypeError(f"{text}: CUDA is not available on this machine")
     if parsed.type not in ("cpu", "cuda"):
         raise argparse.ArgumentTypeError(f"{text}: only cpu and cuda devices are supported")
+    return text
+
+
+def printable_path(text: str) -> str:
+    """A path to write, with no control character (a newline or an escape sequence in a file
+    name breaks every listing of it, and is printed to the terminal as it is)."""
+    if not text.isprintable():
+        raise argparse.ArgumentTypeError(f"{text!r} holds a control character; give a printable path")
     return text
 
 
@@ -144,7 +216,7 @@ def output_file(*suffixes: str):
     """A file to write, ending in one of ``suffixes``: not a folder, with no file among its parents."""
 
     def parse(text: str) -> Path:
-        path = Path(text)
+        path = Path(printable_path(text))
         if suffixes and path.suffix.lower() not in suffixes:
             raise argparse.ArgumentTypeError(f"{text} must end in {' or '.join(suffixes)}")
         if path.is_dir():
@@ -159,13 +231,19 @@ def output_file(*suffixes: str):
 
 def output_dir(text: str) -> Path:
     """A folder to write into: absent (it is created) or a folder, with no file among its parents."""
-    path = Path(text)
+    path = Path(printable_path(text))
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
     problem = _parent_problem(path)
     if problem:
         raise argparse.ArgumentTypeError(f"{text}: {problem}")
     return path
+
+
+def replaceable(path: Path, overwrite: bool, flag: str) -> None:
+    """Refuse (UsageError) an existing ``path`` unless ``overwrite`` (the command's --overwrite)."""
+    if os.path.lexists(path) and not overwrite:
+        raise UsageError(f"{flag} {path} exists: give --overwrite to replace it, or another {flag}")
 
 
 def writable_dir(path: Path, flag: str) -> Path:

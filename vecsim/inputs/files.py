@@ -1,4 +1,5 @@
-"""Reading the project's input files (manifests, scenarios, sequences, telemetry).
+"""Reading the project's input files (manifests, scenarios, sequences, telemetry), and writing
+output files whole.
 
 Whatever is wrong with a file, the error names the file and what was expected of it, and is of
 the caller's error class (``ManifestError``, ``ScenarioError``, ...): a directory where a file
@@ -9,16 +10,40 @@ mark, as spreadsheets write it, is accepted.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import math
+import os
 import re
+import sys
 import tomllib
 from pathlib import Path
 
 from vecsim.inputs.limits import MAX_MAGNITUDE
+
+
+@contextlib.contextmanager
+def replacing(path: str | Path):
+    """A temporary path beside ``path`` (same suffix) for the block to write; renamed over
+    ``path`` when the block succeeds, removed when it fails. A reader never sees half a file, a
+    failed write leaves the old file as it was, and a symbolic link at ``path`` is replaced, never
+    written through (into another run's folder)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` whole (``replacing``)."""
+    with replacing(path) as tmp:
+        tmp.write_text(text)
 
 
 def read_text(path: str | Path, kind: str, error: type[Exception]) -> str:
@@ -117,14 +142,15 @@ def read_csv_columns(path: str | Path, kind: str, error: type[Exception]) -> dic
 
 def as_number(value, limit: float = MAX_MAGNITUDE) -> float | None:
     """``value`` as a float when it is a real number (not a bool) of magnitude at most ``limit``;
-    else None (NaN, infinity, an integer too large for a float, a string)."""
+    else None (NaN, infinity, an integer too large for a float, a subnormal number, a string)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
     try:
         number = float(value)
     except OverflowError:
         return None
-    return number if math.isfinite(number) and abs(number) <= limit else None
+    subnormal = 0 < abs(number) < sys.float_info.min  # it divides to infinity
+    return number if math.isfinite(number) and abs(number) <= limit and not subnormal else None
 
 
 def typed_value(value, kind: type, where: str, error: type[Exception]):
@@ -134,7 +160,10 @@ def typed_value(value, kind: type, where: str, error: type[Exception]):
     if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
         number = as_number(value)
         if number is None:
-            raise error(f"{where} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}")
+            raise error(
+                f"{where} must be finite and at most {MAX_MAGNITUDE:g} in magnitude, not subnormal, "
+                f"got {value!r}"
+            )
         return number
     if isinstance(value, bool) or not isinstance(value, kind):
         raise error(f"{where} must be {kind.__name__}, got {value!r}")

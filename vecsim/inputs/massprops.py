@@ -35,7 +35,7 @@ def _vector3(name: str, what: str, value) -> np.ndarray:
 def _positive(name: str, what: str, value) -> float:
     v = float(value)
     if not np.isfinite(v) or v <= 0.0:
-        raise PhysicsError(f"{name}: {what} must be > 0, got {value!r}")
+        raise PhysicsError(f"{name}: {what} must be > 0, got {v!r}")
     return v
 
 

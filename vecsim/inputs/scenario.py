@@ -14,7 +14,7 @@ from importlib import resources
 from pathlib import Path
 
 from vecsim.inputs.files import check_table, content_digest, read_toml, typed_value
-from vecsim.inputs.limits import MAX_GAMMA, MIN_GAMMA, RATE_SCALE_RANGE, REWARD_WEIGHT_RANGE
+from vecsim.inputs.limits import MAX_GAMMA, MIN_GAMMA, MIN_REALISATIONS, RATE_SCALE_RANGE, REWARD_WEIGHT_RANGE
 
 
 class ScenarioError(ValueError):
@@ -148,14 +148,18 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     for key in ("gamma", "sample_hz", "rate_scale"):
         if not getattr(c, key) > 0:
             raise ScenarioError(f"{source}: classifier.{key} must be > 0, got {getattr(c, key)!r}")
-    for key, high in (
-        ("realisations", 10_000),
-        ("max_iter", 10_000),
-        ("n_init", 100),
-        ("max_iter_barycenter", 10_000),
+    for key, low, high in (
+        # one response per configuration has no spread for the open-set threshold, and k-means of
+        # one per configuration gives F1 = 1 whatever the sequence
+        ("realisations", MIN_REALISATIONS, 10_000),
+        ("max_iter", 1, 10_000),
+        ("n_init", 1, 100),
+        ("max_iter_barycenter", 1, 10_000),
     ):
-        if not 1 <= getattr(c, key) <= high:
-            raise ScenarioError(f"{source}: classifier.{key} must be in 1..{high}, got {getattr(c, key)!r}")
+        if not low <= getattr(c, key) <= high:
+            raise ScenarioError(
+                f"{source}: classifier.{key} must be in {low}..{high}, got {getattr(c, key)!r}"
+            )
     for key, (low, high) in (("gamma", (MIN_GAMMA, MAX_GAMMA)), ("rate_scale", RATE_SCALE_RANGE)):
         if not low <= getattr(c, key) <= high:
             raise ScenarioError(

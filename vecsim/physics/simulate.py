@@ -22,11 +22,14 @@ from vecsim.inputs.cli import (
     UsageError,
     device,
     input_file,
+    integer_flag,
     output_file,
     positive_int,
+    replaceable,
     seed_int,
     writable_dir,
 )
+from vecsim.inputs.files import replacing
 from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
 from vecsim.inputs.sequence import Sequence, SequenceError, load_sequence
 from vecsim.physics.dynamics import Plant, initial_state
@@ -78,6 +81,8 @@ def simulate(
     out["com"] = config.massprops.com
     out["stage"] = np.array(stage)
     out["configuration"] = np.array(config.name)
+    out["manifest"] = np.array(manifest.name)
+    out["manifest_digest"] = np.array(manifest.digest)  # the content it was simulated with
     return out
 
 
@@ -99,7 +104,8 @@ def plot(result: dict, path: Path, title: str) -> None:
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with replacing(path) as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
 
 
@@ -142,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--manifest", required=True, help="manifest TOML file, or a shipped name such as 'deployer'"
     )
     parser.add_argument(
-        "--stage", type=int, required=True, help="configuration index (0 = all payloads aboard)"
+        "--stage", type=integer_flag, required=True, help="configuration index (0 = all payloads aboard)"
     )
     parser.add_argument(
         "--sequence", type=input_file, required=True, help="actuation sequence JSON (see docs/MODEL.md)"
@@ -168,12 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot", type=output_file(".png", ".pdf", ".svg"), default=None,
         help="also write a figure of the body rates (.png, .pdf or .svg)",
     )  # fmt: skip
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out or --plot file")
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        for flag, path in (("--out", args.out), ("--plot", args.plot)):
+            if path is not None:
+                replaceable(path, args.overwrite, flag)
         manifest = load_manifest(args.manifest)
         config = manifest.configuration(args.stage)
         sequence = load_sequence(args.sequence, manifest)
@@ -200,7 +210,8 @@ def main(argv=None) -> int:
                 f"noise level of {args.manifest} (or --omega0) is too large to integrate"
             )
         writable_dir(args.out.parent, "--out")
-        with open(args.out, "wb") as handle:  # exactly this file: np.savez would append .npz to a name
+        # through a handle: np.savez would append .npz to a name that lacks it
+        with replacing(args.out) as tmp, open(tmp, "wb") as handle:
             np.savez(handle, **result)
         peak = np.abs(result["omega_true"]).max()
         on_time, energy = result["thruster_on_time"].sum(-1).mean(), result["wheel_energy"].sum(-1).mean()

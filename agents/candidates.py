@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from vecsim.episodes.core import DeployerCore
+from vecsim.episodes.reward import best_slot_reward
 from vecsim.inputs.sequence import Sequence
 
 
@@ -30,15 +31,6 @@ def policy_actions(actor_net, core: DeployerCore) -> torch.Tensor:
     return loc.clamp(low, high)
 
 
-def best_step_reward(core: DeployerCore) -> float | None:
-    """The most one step can earn under ``core``'s reward (-a0 + a3 at F1 = 1 and no actuation),
-    or None where a negative weight leaves it unbounded."""
-    rew = core.scenario.reward
-    if min(rew.a1, rew.a2, rew.rate_limit_penalty) < 0:
-        return None
-    return -rew.a0 + max(rew.a3, 0.0)
-
-
 def score_sequences(
     core: DeployerCore, sequences: np.ndarray, evals: int, beat: float | None = None
 ) -> tuple[np.ndarray, list[dict], int]:
@@ -48,7 +40,7 @@ def score_sequences(
     spacecraft; and the environment steps the episodes took.
 
     ``beat``: stop as soon as no sequence can still end above that mean return (a live episode
-    earns at most ``best_step_reward`` in each of the 1 to all remaining slots it takes); the
+    earns at most ``best_slot_reward`` in each of the 1 to all remaining slots it takes); the
     returns are then -inf and the details NaN."""
     n = len(sequences)
     if core.num_envs != n * evals:
@@ -60,7 +52,7 @@ def score_sequences(
     steps = 0
     owner = np.repeat(np.arange(n), evals)
     per = lambda x: x.reshape(n, evals).mean(1)  # noqa: E731
-    ceiling = best_step_reward(core)
+    ceiling = best_slot_reward(core.scenario.reward)
     for slot in range(core.max_slots):
         r = core.step(torch.as_tensor(sequences[owner, slot]))
         steps += int(live.sum())
@@ -73,7 +65,7 @@ def score_sequences(
         core.reset(torch.as_tensor(ended))  # finished environments restart; their results no longer count
         if not live.any():
             break
-        if beat is not None and ceiling is not None:  # a live episode takes 1 to all the slots left
+        if beat is not None:  # a live episode takes 1 to all the slots left
             more = ceiling * (core.max_slots - slot - 1) if ceiling > 0 else ceiling
             if (per(returns) + per(live) * more <= beat).all():
                 keys = ("return_sd", "f1", "thruster_on_time_s", "wheel_energy_j")

@@ -61,6 +61,7 @@ from agents.figures import plot_actuators, pyplot
 from agents.run_folder import RunFolder
 from vecsim.episodes.calibration import calibrate_classifier
 from vecsim.episodes.core import DeployerCore
+from vecsim.episodes.reward import cost_normalisers
 from vecsim.identification.classifier import boxcar_means, relative_series
 from vecsim.identification.likelihood import residual_model, simulated_responses, whitened
 from vecsim.inputs.action import ActionLayout
@@ -104,12 +105,8 @@ class DesignProblem:
         configs = [manifest.configuration(s) for s in stages]
         shape = (len(configs), realisations)
         realisation = draw_realisation(manifest, shape, torch.Generator().manual_seed(seed))
-        inertia = torch.as_tensor(np.stack([c.massprops.inertia for c in configs]))[:, None].expand(
-            shape + (3, 3)
-        )
-        com = torch.as_tensor(np.stack([c.massprops.com for c in configs]))[:, None].expand(shape + (3,))
         plant = dataclasses.replace(
-            Plant.build(manifest, inertia, realisation, com=com), min_on_smoothing=smoothing
+            Plant.of_configurations(manifest, configs, realisation, shape, axis=0), min_on_smoothing=smoothing
         )
         return cls(manifest, scenario, plant, realisations, seed + 1, smoothing, tuple(configs), distance)
 
@@ -159,10 +156,10 @@ class DesignProblem:
                 spread = cdist_soft_dtw_normalized(series, means[:, None], gamma)[..., 0].mean(-1)  # (C,)
             ratio = between[i, j].clamp_min(1e-12) / (spread[i] + spread[j]).clamp_min(1e-12)
         separation = -temperature * torch.logsumexp(-torch.log(ratio) / temperature, 0)
-        sim, wheels, rew = self.manifest.simulation, self.manifest.wheels, self.scenario.reward
-        thruster_cost = on_time.sum(-1).mean() / (self.manifest.n_thrusters * sim.slot_duration)
-        wheel_norm = self.manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
-        wheel_cost = energy.abs().sum(-1).mean() / wheel_norm
+        rew = self.scenario.reward
+        thruster_s, wheel_j = cost_normalisers(self.manifest)  # Eq. 11's, as the environment's
+        thruster_cost = on_time.sum(-1).mean() / thruster_s
+        wheel_cost = energy.abs().sum(-1).mean() / wheel_j
         return separation - rew.a1 * thruster_cost - rew.a2 * wheel_cost
 
 

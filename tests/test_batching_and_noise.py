@@ -60,8 +60,7 @@ def test_any_leading_batch_shape(deployer):
     """(E, C, R) = environments x configurations x realisations, with per-spacecraft actions."""
     g = torch.Generator().manual_seed(0)
     realisation = draw_realisation(deployer, (2, 3, 4), g)
-    inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in deployer.configurations])
-    plant = Plant.build(deployer, inertia[None, :, None].expand(2, 3, 4, 3, 3), realisation)
+    plant = Plant.of_configurations(deployer, deployer.configurations, realisation, (2, 3, 4), axis=1)
     seq = mixed_sequence(deployer)
     actions = torch.as_tensor(seq.actions).expand(2, 3, 4, 2, plant.action_size).clone()
     actions[1, :, :, 0, :6] = 0.0  # environment 1 fires no thrusters in slot 0

@@ -126,7 +126,7 @@ def test_a_thruster_given_by_position_turns_about_the_centre_of_mass(edited):
     coms = np.stack([c.massprops.com for c in manifest.configurations])
     inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in manifest.configurations])
     realisation = draw_realisation(manifest, (len(coms),), None)
-    plant = Plant.build(manifest, inertia, realisation, com=torch.as_tensor(coms))
+    plant = Plant.of_configurations(manifest, manifest.configurations, realisation, (len(coms),), axis=0)
     for k, com in enumerate(coms):
         expected = manifest.thrusters.torque_about(com)
         np.testing.assert_allclose(plant.thruster_matrix[k].numpy(), expected, atol=1e-12)

@@ -15,8 +15,7 @@ def test_numpy_peer_matches_torch_simulator(deployer, fused):
     """Both the eager and the compiled (fused) step of vecsim agree with the peer to 1e-9."""
     g = torch.Generator().manual_seed(9)
     realisation = draw_realisation(deployer, (3,), g)
-    inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in deployer.configurations])
-    plant = Plant.build(deployer, inertia, realisation)
+    plant = Plant.of_configurations(deployer, deployer.configurations, realisation, (3,), axis=0)
     state = initial_state(plant, realisation.omega0)
     actions = np.array(
         [
@@ -33,7 +32,7 @@ def test_numpy_peer_matches_torch_simulator(deployer, fused):
         r = Realisation(**{k: v[b] for k, v in vars(realisation).items()})
         craft = NumpySpacecraft(
             deployer,
-            inertia[b].numpy(),
+            plant.inertia[b].numpy(),
             r.thruster_scale.numpy(),
             r.wheel_voltage_scale.numpy(),
             r.dipole_scale.numpy(),

@@ -48,8 +48,7 @@ def simulated_responses(
     shape = (n_problems, len(configs), realisations)
     generator = torch.Generator().manual_seed(seed)
     realisation = draw_realisation(manifest, shape, generator)
-    inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in configs])
-    plant = Plant.build(manifest, inertia[None, :, None].expand(*shape, 3, 3), realisation)
+    plant = Plant.of_configurations(manifest, configs, realisation, shape, axis=1)
     durations = [manifest.simulation.slot_duration] * n_slots
     _, t, samples, _ = run_sequence(
         plant, initial_state(plant, realisation.omega0), workload_actions(manifest, n_slots), durations,

@@ -3,19 +3,11 @@
 One environment holds every candidate configuration times ``realisations`` noisy spacecraft, all
 driven by the same actuation. ``E`` environments advance in one tensor program: a step applies each
 environment's action for one slot to its ``C x R`` spacecraft, appends the gyro response, clusters
-the response so far (all environments in one batched soft-DTW k-means) and scores it (paper 2.7):
-
-    r = -a0 C_t - a1 C_GT - a2 C_RW + a3 F1           (paper Eq. 11)
-
-    C_t  = 1 per slot
-    C_GT = thruster on-time at full output in the slot / (N thrusters x slot length)  in [0, 1]
-    C_RW = wheel electrical energy |integral V i dt| in the slot / (M wheels x stall power x slot)
-    F1   = macro F1 of the clusters under their best map to the configurations
-
-averaged over the environment's spacecraft. The response the classifier sees: gyro rates averaged
-over each period of ``sample_hz`` (a boxcar, which cuts white noise by the square root of the
-samples averaged), relative to the first averaged sample (the unknown initial rate cancels), times
-``rate_scale``.
+the response so far (all environments in one batched soft-DTW k-means) and scores it (paper 2.7) by
+Eq. 11 (``vecsim.episodes.reward``), its costs averaged over the environment's spacecraft. The
+response the classifier sees: gyro rates averaged over each period of ``sample_hz`` (a boxcar, which
+cuts white noise by the square root of the samples averaged), relative to the first averaged sample
+(the unknown initial rate cancels), times ``rate_scale``.
 
 Episode end (``labelling = "horizon"``, the default): ``terminated`` on success (F1 = 1), on any
 body-rate component of any spacecraft above the rate limit (which also costs
@@ -42,6 +34,7 @@ import numpy as np
 import torch
 
 from vecsim.episodes.labellers import IncrementalClusterer, KMeansClusterer
+from vecsim.episodes.reward import cost_normalisers, slot_reward
 from vecsim.identification.classifier import boxcar_means, relative_series
 from vecsim.inputs.action import ActionLayout
 from vecsim.inputs.limits import MAX_SPACECRAFT
@@ -147,18 +140,9 @@ class DeployerCore:
         self.max_slots = sim.max_slots
         self.layout = ActionLayout.of(manifest)
         self.low, self.high = self.layout.bounds(device=self.device)
-        shape = (num_envs, self.n_configs, self.n_real)
-        inertia = torch.stack([torch.as_tensor(c.massprops.inertia) for c in self.configurations])
-        self._inertia = inertia[None, :, None].expand(*shape, 3, 3).to(self.device)
-        com = torch.stack([torch.as_tensor(c.massprops.com) for c in self.configurations])
-        self._com = com[None, :, None].expand(*shape, 3).to(self.device)  # m, for thrusters given by position
         # the true configuration (C * R,) of each series of an environment
         self.truth = np.repeat(np.arange(self.n_configs), self.n_real)
-        wheels = manifest.wheels
-        # the cost normalisers of Eq. 11: every thruster at full output for a slot (s), every
-        # wheel at stall power for a slot (J)
-        self.thruster_norm = manifest.n_thrusters * sim.slot_duration
-        self.wheel_norm = manifest.n_wheels * wheels.supply_voltage**2 / wheels.resistance * sim.slot_duration
+        self.thruster_norm, self.wheel_norm = cost_normalisers(manifest)  # s, J (Eq. 11)
         # the fused (compiled) step on the CPU; on CUDA the eager step, as torch.compile there needs triton
         self.simulator = BatchedSimulator(fused=self.device.type == "cpu") if simulator is None else simulator
         if clusterer is None:
@@ -182,7 +166,9 @@ class DeployerCore:
         """Placeholder state of the right shapes; every environment must be reset before a step."""
         shape = (self.num_envs, self.n_configs, self.n_real)
         self.realisation = draw_realisation(self.manifest, shape, None, device=self.device)
-        self.plant = Plant.build(self.manifest, self._inertia, self.realisation, com=self._com)
+        self.plant = Plant.of_configurations(
+            self.manifest, self.configurations, self.realisation, shape, axis=1, device=self.device
+        )
         self.state = initial_state(self.plant, torch.zeros(3, dtype=torch.float64))
         self.response = torch.zeros(*shape, self.max_length, 3, dtype=torch.float64)  # averaged, rad/s, CPU
         self.slot = torch.zeros(self.num_envs, dtype=torch.long)
@@ -306,8 +292,7 @@ class DeployerCore:
         wheel_cost = (energy.abs().sum(-1).mean((1, 2)) / self.wheel_norm).cpu()
         rate_exceeded = (omega.abs().amax((1, 2, 3, 4)) > self.manifest.simulation.rate_limit).cpu()
         success = f1 >= 1.0 - 1e-12
-        reward = -rew.a0 - rew.a1 * thruster_cost - rew.a2 * wheel_cost + rew.a3 * f1
-        reward = reward - rew.rate_limit_penalty * rate_exceeded.double()
+        reward = slot_reward(rew, thruster_cost, wheel_cost, f1, rate_exceeded)
         at_limit = self.slot >= self.max_slots
         labelling = self.scenario.episode.labelling
         if labelling == "horizon":

@@ -77,10 +77,8 @@ def simulated_responses(
     for v, (field, index, sigma) in enumerate(moves, start=1):
         fields[field][:, :, v, index] += sigma
     realisation = dataclasses.replace(nominal, **fields)
-    inertia = torch.as_tensor(np.stack([c.massprops.inertia for c in configurations]))[None, :, None]
-    com = torch.as_tensor(np.stack([c.massprops.com for c in configurations]))[None, :, None]
     plant = dataclasses.replace(
-        Plant.build(manifest, inertia.expand(shape + (3, 3)), realisation, com=com.expand(shape + (3,))),
+        Plant.of_configurations(manifest, configurations, realisation, shape, axis=1),
         min_on_smoothing=min_on_smoothing,
     )
     state = initial_state(plant, realisation.omega0)

@@ -191,6 +191,28 @@ class Plant:
             dt=dt,
         )
 
+    @classmethod
+    def of_configurations(
+        cls,
+        manifest: Manifest,
+        configurations,
+        realisation: Realisation,
+        shape: tuple[int, ...],
+        axis: int,
+        dtype: torch.dtype = torch.float64,
+        device=None,
+    ) -> Plant:
+        """A plant for spacecraft of batch ``shape`` whose ``axis`` runs over ``configurations``
+        (``vecsim.inputs.massprops.Configuration``; one may stand for every index of that axis),
+        each with its configuration's locked-wheel inertia and centre of mass."""
+        view = [1] * len(shape)
+        view[axis] = len(configurations)
+        inertia = torch.stack([torch.as_tensor(c.massprops.inertia, dtype=dtype) for c in configurations])
+        com = torch.stack([torch.as_tensor(c.massprops.com, dtype=dtype) for c in configurations])
+        inertia = inertia.to(device).reshape(*view, 3, 3).expand(*shape, 3, 3)
+        com = com.to(device).reshape(*view, 3).expand(*shape, 3)
+        return cls.build(manifest, inertia, realisation, com=com)
+
     def split_action(self, action: torch.Tensor):
         """Physical commands from a normalised action (*S, A) (``vecsim.inputs.action``).
 

@@ -56,9 +56,7 @@ def simulate(
     config = manifest.configuration(stage)
     generator = torch.Generator().manual_seed(seed) if noise else None
     realisation = draw_realisation(manifest, (realisations,), generator, dtype=dtype, device=device)
-    inertia = torch.as_tensor(config.massprops.inertia, dtype=dtype, device=device)
-    com = torch.as_tensor(config.massprops.com, dtype=dtype, device=device).expand(realisations, 3)
-    plant = Plant.build(manifest, inertia.expand(realisations, 3, 3), realisation, com=com)
+    plant = Plant.of_configurations(manifest, [config], realisation, (realisations,), 0, dtype, device)
     rate0 = realisation.omega0 if omega0 is None else torch.as_tensor(omega0, dtype=dtype, device=device)
     state = initial_state(plant, rate0)
     actions = torch.as_tensor(sequence.actions, dtype=dtype, device=device)

@@ -17,7 +17,7 @@ sequence, summed over all thrusters: ``within_budget``) and ``u`` is raised by A
 
 with the responses of every configuration to the sequence simulated for ``--realisations`` noisy
 spacecraft each (the same draws at every iteration) and preprocessed as the classifier sees them
-(``vecsim.identification.classifier``): ``m_i`` the mean response of configuration i, ``s_i`` the
+(``vecsim.identification.preprocessing``): ``m_i`` the mean response of configuration i, ``s_i`` the
 mean soft-DTW divergence of its realisations from ``m_i``, ``D`` the soft-DTW divergence
 (``vecsim.softdtw.metric``, exact gradients), the cost terms those of the scenario's Eq. 11. With
 ``--distance euclidean``, ``D`` and ``s_i`` use the time-aligned squared distance instead: the
@@ -62,8 +62,8 @@ from agents.run_folder import RunFolder
 from vecsim.episodes.calibration import calibrate_classifier
 from vecsim.episodes.core import DeployerCore
 from vecsim.episodes.reward import cost_normalisers
-from vecsim.identification.classifier import boxcar_means, relative_series
 from vecsim.identification.likelihood import residual_model, simulated_responses, whitened
+from vecsim.identification.preprocessing import classifier_series
 from vecsim.inputs.action import ActionLayout
 from vecsim.inputs.cli import UsageError, bounded_int, output_dir, positive_float, positive_int, seed_int
 from vecsim.inputs.files import replacing, write_text
@@ -122,7 +122,7 @@ class DesignProblem:
                               torch.Generator().manual_seed(self.noise_seed))  # fmt: skip
         clf = self.scenario.classifier
         per_mean = round(self.manifest.gyro.rate_hz / clf.sample_hz)
-        series = relative_series(boxcar_means(rates[..., 1:, :], per_mean), clf.rate_scale)
+        series = classifier_series(rates, per_mean, clf.rate_scale)
         return series, usage.thruster_on_time, usage.wheel_energy
 
     def likelihood_distances(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

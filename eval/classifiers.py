@@ -27,9 +27,9 @@ import numpy as np
 
 from agents.run_folder import RunError, load_run
 from eval.robustness import wilson
-from vecsim.identification.classifier import telemetry_series
 from vecsim.identification.least_squares import classify_telemetry
 from vecsim.identification.likelihood import classify_by_likelihood
+from vecsim.identification.preprocessing import telemetry_series
 from vecsim.inputs.cli import UsageError, bounded_int, input_dir, number_list, seed_int
 from vecsim.inputs.scenario import candidate_stages
 from vecsim.physics.noise import scale_noise

@@ -44,14 +44,10 @@ import numpy as np
 import torch
 
 from agents.run_folder import RUN_FILES, RunError, TrainedRun, load_run
-from vecsim.identification.classifier import (
-    BarycenterClassifier,
-    ClassifierError,
-    TelemetryError,
-    telemetry_series,
-)
+from vecsim.identification.classifier import BarycenterClassifier, ClassifierError
 from vecsim.identification.least_squares import PARAMETERS, classify_telemetry, inertia_parameters
 from vecsim.identification.likelihood import classify_by_likelihood
+from vecsim.identification.preprocessing import TelemetryError, telemetry_series
 from vecsim.inputs.cli import (
     UsageError,
     bounded_float,

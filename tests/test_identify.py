@@ -219,7 +219,7 @@ def test_likelihood_method_identifies_and_flags_a_much_heavier_payload(classifie
 def test_float32_and_jittered_timestamps_give_the_same_series():
     """The soft-DTW path reads float32 or jittered times (within a thousandth of a step) as the
     regular samples they are; 1% jitter is refused, naming the steps."""
-    from vecsim.identification.classifier import TelemetryError, telemetry_series
+    from vecsim.identification.preprocessing import TelemetryError, telemetry_series
 
     t = np.arange(201) * 0.1
     rates = np.random.default_rng(0).normal(0.0, 1e-3, (2, 201, 3))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from vecsim.identification.classifier import boxcar_means, relative_series
+from vecsim.identification.preprocessing import classifier_series
 from vecsim.inputs.action import ActionLayout, thruster_about
 from vecsim.inputs.manifest import Manifest, load_manifest
 from vecsim.inputs.scenario import Classifier
@@ -56,6 +56,6 @@ def simulated_responses(
     )  # fmt: skip
     rates = measure_rates(samples.omega, realisation.gyro_bias, manifest.gyro.noise_sigma, generator)
     every = round(manifest.gyro.rate_hz / sample_hz)
-    series = relative_series(boxcar_means(rates[..., 1:, :], every), Classifier.rate_scale)  # sample 0: t = 0
+    series = classifier_series(rates, every, Classifier.rate_scale)
     labels = torch.arange(len(configs))[None, :, None].expand(shape)
     return series.reshape(n_problems, -1, *series.shape[-2:]).numpy(), labels.reshape(n_problems, -1).numpy()

@@ -35,7 +35,7 @@ import torch
 
 from vecsim.episodes.labellers import IncrementalClusterer, KMeansClusterer
 from vecsim.episodes.reward import cost_normalisers, slot_reward
-from vecsim.identification.classifier import boxcar_means, relative_series
+from vecsim.identification.preprocessing import boxcar_means, relative_series
 from vecsim.inputs.action import ActionLayout
 from vecsim.inputs.limits import MAX_SPACECRAFT
 from vecsim.inputs.manifest import Manifest, ManifestError, steps_in
@@ -334,7 +334,7 @@ class DeployerCore:
         )
 
     def series(self, e: int | None = None):
-        """The classifier's input so far (``vecsim.identification.classifier``): a list of E tensors
+        """The classifier's input so far (``vecsim.identification.preprocessing``): a list of E tensors
         (C * R, T, 3), or the tensor of environment e."""
         envs = range(self.num_envs) if e is None else [e]
         out = []

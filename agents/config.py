@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, fields
 from vecsim.episodes.core import DeployerCore
 from vecsim.inputs.cli import integer_flag, number_flag
 from vecsim.inputs.files import check_table, typed_value
-from vecsim.inputs.limits import MAX_CANDIDATES, MAX_FRAMES
+from vecsim.inputs.limits import MAX_CANDIDATES, MAX_FRAMES, MAX_SPACECRAFT, MAX_THREADS
 from vecsim.inputs.manifest import config_reference, load_manifest
 from vecsim.inputs.scenario import ScenarioError, load_scenario
 
@@ -66,8 +66,7 @@ class PPOConfig:
     adam_eps: float = _setting(1e-5, "Adam epsilon", "Stable-Baselines3 PPO", flag=False)
     log_std_max: float | None = _setting(
         1.5, "soft upper bound L on the policy's log-std, log sigma = L - softplus(L - theta); "
-        "none: unbounded, as SB3", "ours: sigma at most 4.5; at Table 1 on deployer 0.7 (sigma 2, the "
-        "box's width) learns slowest, 1.5 levels off without a decline, docs/RESULTS.md",
+        "none: unbounded, as SB3", "ours: sigma at most e^1.5 = 4.5 (docs/RESULTS.md)",
         ("none, or > log_std_init and <= 5", lambda v: v is None or v <= 5.0),
     )  # fmt: skip
 
@@ -138,29 +137,56 @@ def ppo_config(scenario_ppo: dict, source: str, overrides: dict) -> PPOConfig:
     return config
 
 
+def _run_setting(default, help: str, low: int | None = None, high: int | None = None):
+    """A RunConfig field that a flag of ``agents.train`` sets: ``help`` for ``--help``; an integer
+    setting lies in [``low``, ``high``] (``high`` None: unbounded)."""
+    return field(default=default, metadata={"help": help, "low": low, "high": high})
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """One training run. ``scenario`` and ``manifest`` are the files' paths as resolved;
     ``total_frames`` counts environment steps; ``labelling`` is the scenario's episode labelling,
-    recorded so that a run says which one it used."""
+    recorded so that a run says which one it used. The fields made by ``_run_setting`` are the
+    flags of ``agents.train``, with these defaults, help and ranges (``RUN_FLAGS``)."""
 
-    scenario: str
-    manifest: str
-    num_envs: int
-    total_frames: int
-    seed: int
-    device: str
-    num_collectors: int
-    checkpoint_every: int
-    eval_envs: int
-    ppo: PPOConfig
-    labelling: str
-    eval_candidates: int = 3  # the rollout's best episodes scored beside the deterministic sequence
-    eval_draws: int = 0  # fresh sequences drawn from the policy, scored too (runs before them had none)
+    scenario: str = _run_setting("speed", "speed, fuel, fuel-long, or a scenario TOML file")
+    manifest: str = _run_setting("deployer", "deployer, deployer6, or a manifest TOML file")
+    num_envs: int = _run_setting(16, "batched environments", 1, MAX_SPACECRAFT)
+    total_frames: int | None = _run_setting(
+        None, "environment steps in all; default: the scenario's ppo.total_frames, else "
+        f"{DEFAULT_TOTAL_FRAMES}", 1, MAX_FRAMES,
+    )  # fmt: skip
+    seed: int = _run_setting(0, "seed of the networks, the environments and the sampling")
+    device: str = _run_setting("cpu", "torch device of the simulation and the networks")
+    num_collectors: int = _run_setting(
+        1, "collector workers: N splits --num-envs over N workers (local backend: 1 collects in this "
+        "process)", 1, None,
+    )  # fmt: skip
+    checkpoint_every: int = _run_setting(1, "updates between checkpoints", 1)
+    threads: int = _run_setting(
+        1, "torch threads of each process that steps environments (use --num-collectors for more "
+        "cores); other counts round some sums otherwise, so the numbers move in their last digits",
+        1, MAX_THREADS,
+    )  # fmt: skip
+    eval_envs: int = _run_setting(
+        32, "fixed environments that score the candidate sequences after every update, which "
+        "chooses the best sequence", 1, MAX_SPACECRAFT,
+    )  # fmt: skip
+    eval_candidates: int = _run_setting(
+        3, "the rollout's best whole episodes scored after every update beside the deterministic "
+        "sequence, as candidates for the best sequence (with --eval-draws 0, 0 scores the "
+        "deterministic sequence only, as SB3's EvalCallback)", 0, MAX_CANDIDATES,
+    )  # fmt: skip
+    eval_draws: int = _run_setting(
+        3, "whole sequences drawn afresh from the policy after every update and scored as "
+        "candidates too, from their own random stream, so the training is unchanged", 0, MAX_CANDIDATES,
+    )  # fmt: skip
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    labelling: str = ""
     n_steps_convention: str = "per environment (SB3)"
-    threads: int = 1  # torch threads of each process that steps environments
     # the content of the manifest and scenario files (vecsim.inputs.files.content_digest), so that a resume
-    # or a reader notices an edited file; empty in runs written before they were recorded
+    # or a reader notices an edited file; empty where a config.json does not record them
     manifest_digest: str = ""
     scenario_digest: str = ""
 
@@ -182,51 +208,55 @@ class RunConfig:
             if isinstance(data.get(key), str):
                 data[key] = config_reference(data[key], key)
         data["ppo"] = PPOConfig(**data.get("ppo", {}))
+        data.setdefault("eval_draws", 0)  # a config.json without the key scored no fresh draws
+        data.setdefault("threads", 1)
         return cls(**data)
 
 
-def make_run_config(
-    scenario="speed",
-    manifest="deployer",
-    num_envs: int = 16,
-    total_frames: int | None = None,
-    seed: int = 0,
-    device: str = "cpu",
-    num_collectors: int = 1,
-    checkpoint_every: int = 1,
-    eval_envs: int = 32,
-    eval_candidates: int = 3,
-    eval_draws: int = 3,
-    threads: int = 1,
-    **ppo,
-) -> RunConfig:
-    """A checked RunConfig: the scenario's [ppo] (and total_frames) overridden by ``ppo`` values
-    that are not None (so ``log_std_max="none"``, the string, asks for the unbounded log-std).
-    Bad values raise ValueError (or ScenarioError, ManifestError) naming the flag that sets them."""
-    scenario, manifest = load_scenario(scenario), load_manifest(manifest)
+RUN_FLAGS = [f for f in fields(RunConfig) if "help" in f.metadata]  # the flags of agents.train
+RUN_DEFAULTS = {f.name: f.default for f in RUN_FLAGS}
+
+
+def run_setting_range(low, high) -> str:
+    """A RunConfig field's range as its flag's help and errors give it: ``>= L`` or ``L..H``."""
+    return f">= {low:,}" if high is None else f"{low:,}..{int(high):,}"
+
+
+def check_run_setting(name: str, value) -> None:
+    """ValueError naming the flag when an integer setting of RunConfig is outside its range."""
+    meta = next(f for f in RUN_FLAGS if f.name == name).metadata
+    low, high = meta["low"], meta["high"]
+    if low is None:
+        return
+    if value < low or (high is not None and value > high):
+        within = run_setting_range(low, high)
+        raise ValueError(
+            f"--{name.replace('_', '-')} must be {'' if high is None else 'in '}{within}, got {value!r}"
+        )
+
+
+def make_run_config(**settings) -> RunConfig:
+    """A checked RunConfig: ``settings`` are RunConfig's flag fields (``RUN_FLAGS``; absent or None:
+    the field's default) and PPO fields, which override the scenario's [ppo] (and total_frames) when
+    not None (so ``log_std_max="none"``, the string, asks for the unbounded log-std). Bad values
+    raise ValueError (or ScenarioError, ManifestError) naming the flag that sets them."""
+    ppo = {f.name: settings.pop(f.name) for f in FLAGS if f.name in settings}
+    unknown = settings.keys() - RUN_DEFAULTS.keys()
+    if unknown:
+        raise TypeError(f"make_run_config: unknown settings {sorted(unknown)}")
+    run = {**RUN_DEFAULTS, **{k: v for k, v in settings.items() if v is not None}}
+    scenario, manifest = load_scenario(run["scenario"]), load_manifest(run["manifest"])
     config = ppo_config(scenario.ppo, scenario.source, ppo)
-    if total_frames is None:
+    if run["total_frames"] is None:
         total_frames = scenario.ppo.get("total_frames", DEFAULT_TOTAL_FRAMES)
         if isinstance(total_frames, bool) or not isinstance(total_frames, int) or total_frames < 1:
             raise ScenarioError(
                 f"{scenario.source}: ppo.total_frames must be an integer >= 1, got {total_frames!r}"
             )
-    counts = {"num-envs": num_envs, "total-frames": total_frames, "checkpoint-every": checkpoint_every,
-              "num-collectors": num_collectors, "eval-envs": eval_envs, "threads": threads}  # fmt: skip
-    for key, value in counts.items():
-        if value < 1:
-            raise ValueError(f"--{key} must be >= 1, got {value!r}")
-    if total_frames > MAX_FRAMES:
-        raise ValueError(f"--total-frames must be at most {MAX_FRAMES:.0e} (years here), got {total_frames}")
-    for flag, value in (("--eval-candidates", eval_candidates), ("--eval-draws", eval_draws)):
-        if value > MAX_CANDIDATES:
-            raise ValueError(f"{flag} must be at most {MAX_CANDIDATES} (scored every update), got {value}")
-    if eval_candidates < 0:
-        raise ValueError(f"--eval-candidates must be >= 0, got {eval_candidates!r}")
-    if eval_draws < 0:
-        raise ValueError(f"--eval-draws must be >= 0, got {eval_draws!r}")
-    if threads > 1024:
-        raise ValueError(f"--threads must be <= 1024, got {threads!r}")
+        run["total_frames"] = total_frames
+    for name, value in run.items():
+        check_run_setting(name, value)
+    num_envs, num_collectors = run["num_envs"], run["num_collectors"]
     if num_envs % num_collectors:
         raise ValueError(f"--num-envs {num_envs} must split evenly over --num-collectors {num_collectors}")
     rollout = config.n_steps * num_envs
@@ -238,10 +268,8 @@ def make_run_config(
         )
     DeployerCore(manifest, scenario, num_envs // num_collectors)  # the manifest and scenario fit together
     return RunConfig(
-        scenario=config_reference(scenario.source, "scenario"), manifest=config_reference(manifest.source),
-        num_envs=num_envs, total_frames=total_frames,
-        seed=seed, device=str(device), num_collectors=num_collectors, checkpoint_every=checkpoint_every,
-        eval_envs=eval_envs, eval_candidates=eval_candidates, eval_draws=eval_draws, ppo=config,
-        labelling=scenario.episode.labelling, threads=threads,
+        **{**run, "scenario": config_reference(scenario.source, "scenario"),
+           "manifest": config_reference(manifest.source), "device": str(run["device"])},
+        ppo=config, labelling=scenario.episode.labelling,
         manifest_digest=manifest.digest, scenario_digest=scenario.digest,
     )  # fmt: skip

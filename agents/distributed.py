@@ -41,6 +41,8 @@ import torch.distributed as dist
 import torchrl.collectors.distributed.generic as torchrl_generic
 from torchrl.collectors.distributed import DistributedCollector
 
+from agents.interrupt import TrainingInterrupted, reliable_interrupt
+
 LAUNCHERS = {"mp": "mp", "remote": "submitit_delayed"}  # ours -> TorchRL's
 
 
@@ -229,3 +231,50 @@ def close_group() -> None:
     if dist.is_initialized():
         with contextlib.suppress(Exception):
             dist.destroy_process_group()
+
+
+class Ending:
+    """How a training loop over a collector ended: ``raise_it()`` after the ``with`` raises
+    ``TrainingInterrupted`` or ``WorkerLost`` when one ended it. Raised there, outside the handling
+    of the collector's own error, so that error's frames (and the collector's sockets they hold) are
+    freed, and a resume in the same process can listen on the same port again."""
+
+    def __init__(self):
+        self.error: BaseException | None = None
+
+    def raise_it(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+
+@contextlib.contextmanager
+def collecting(collector, distributed: Distributed | None, config, run, closers: list):
+    """The training loop over ``collector``, with what ends it: Ctrl-C or SIGTERM (even inside the
+    compiled step, ``agents.interrupt``) becomes ``TrainingInterrupted`` once everything is closed;
+    a distributed collector worker that is lost becomes ``WorkerLost`` naming it; ``closers`` (the
+    progress bar, TensorBoard) and the collector are closed either way. Yields the ``Ending``, whose
+    ``raise_it()`` follows the ``with``. ``run``: the trainer's progress (``update``,
+    ``checkpointed``), read when the loop ends."""
+    ending = Ending()
+    with reliable_interrupt() as interrupt:  # Ctrl-C is not lost inside torch.compile
+        try:
+            yield ending
+        except KeyboardInterrupt:
+            pass  # reported below, once everything is closed
+        except Exception as err:
+            if distributed is not None and not interrupt.pressed and broken_connection(err):
+                per = config.num_envs // config.num_collectors
+                first_envs = [k * per for k in range(config.num_collectors)]
+                ending.error = lost_worker(collector, err, run.update, run.checkpointed, first_envs)
+            elif not interrupt.pressed:  # else a collector worker that the same Ctrl-C stopped
+                raise
+        finally:
+            pressed = interrupt.caught()  # first: no retry may cut the cleanup short
+            for close in closers:
+                close()
+            if distributed is not None:
+                close_collector(collector, failed=ending.error is not None or pressed)
+            else:
+                collector.shutdown()
+        if pressed:  # also when a swallowed Ctrl-C let the loop end by itself
+            ending.error = TrainingInterrupted(run.update, run.checkpointed, interrupt.signal_name)

@@ -56,3 +56,19 @@ def reliable_interrupt():
         state.caught()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during training: ``update`` is the last update done, ``advice`` what
+    resumes it, ``reason`` what stopped it, ``exit_code`` the shell's for that signal."""
+
+    def __init__(self, update: int, checkpointed: int, signal_name: str = "SIGINT"):
+        super().__init__(update)
+        self.update = update
+        self.reason = "interrupted" if signal_name == "SIGINT" else f"stopped by {signal_name}"
+        self.exit_code = 143 if signal_name == "SIGTERM" else 130
+        self.advice = (
+            f"--resume continues from update {checkpointed}"
+            if checkpointed
+            else "no checkpoint was written yet"
+        )

@@ -8,23 +8,43 @@ lets any Table 1 value be overridden on the command line under Stable-Baselines3
 from __future__ import annotations
 
 import argparse
-import inspect
 import logging
 import signal
 import sys
 import threading
 import time
+import typing
 from pathlib import Path
 
 from agents.candidates import candidate_name
 from agents.checkpoint import CheckpointError
-from agents.config import FLAGS, RunConfig, flag_type, make_run_config
+from agents.config import FLAGS, RUN_FLAGS, RunConfig, flag_type, make_run_config, run_setting_range
 from agents.distributed import Distributed, WorkerLost, default_port, tcp_port
+from agents.interrupt import TrainingInterrupted
 from agents.run_folder import RunFolder
-from agents.trainer import TrainingInterrupted, train
+from agents.trainer import train
 from vecsim.inputs.cli import UsageError, device, integer_flag, output_dir, positive_float, seed_int
 from vecsim.inputs.manifest import ManifestError
 from vecsim.inputs.scenario import ScenarioError
+
+RUN_TYPES = typing.get_type_hints(RunConfig)
+
+
+def run_flag_type(name: str):
+    """The argparse type of RunConfig's flag ``name``: seeds and devices checked as such, integers
+    as integers, the rest (file names) as given."""
+    special = {"seed": seed_int, "device": device}
+    return special.get(name, integer_flag if RUN_TYPES[name] in (int, int | None) else str)
+
+
+def run_flag_note(f) -> str:
+    """`` (default D; range)`` for RunConfig's flag field ``f``; the default is left to its help
+    where the field has none of its own."""
+    low, high = f.metadata["low"], f.metadata["high"]
+    notes = [] if f.default is None else [f"default {f.default}"]
+    if low is not None:
+        notes.append(run_setting_range(low, high))
+    return f" ({'; '.join(notes)})" if notes else ""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,39 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train PPO (TorchRL) to choose the actuation sequence that identifies the "
         "deployer's configuration best for its cost (paper Eq. 11, Table 1).",
     )
-    default = {k: p.default for k, p in inspect.signature(make_run_config).parameters.items()}
-    parser.add_argument(
-        "--num-envs",
-        type=integer_flag,
-        default=default["num_envs"],
-        help="batched environments (default %(default)s)",
-    )
-    parser.add_argument(
-        "--scenario",
-        default=default["scenario"],
-        help="speed, fuel, fuel-long, or a scenario TOML file (default %(default)s)",
-    )
-    parser.add_argument(
-        "--manifest",
-        default=default["manifest"],
-        help="deployer, deployer6, or a manifest TOML file (default %(default)s)",
-    )
-    parser.add_argument(
-        "--total-frames", type=integer_flag, default=None,
-        help="environment steps in all (default: the scenario's ppo.total_frames)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--seed",
-        type=seed_int,
-        default=default["seed"],
-        help="seed of the networks, the environments and the sampling (default %(default)s)",
-    )
-    parser.add_argument(
-        "--device",
-        type=device,
-        default=default["device"],
-        help="torch device of the simulation and the networks (default %(default)s)",
-    )
+    run = parser.add_argument_group("the run (agents.config.RunConfig)")
+    for f in RUN_FLAGS:
+        run.add_argument(
+            "--" + f.name.replace("_", "-"), type=run_flag_type(f.name), default=None,
+            help=f.metadata["help"] + run_flag_note(f),
+        )  # fmt: skip
     parser.add_argument(
         "--out", type=output_dir, default=Path("runs/train"),
         help="output folder (default runs/train); one that holds files needs --resume or --overwrite",
@@ -80,17 +73,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true",
         help="replace the run in OUT: its files are kept aside until the new run's first checkpoint, "
         "and put back if the new run fails or is stopped before it",
-    )  # fmt: skip
-    parser.add_argument(
-        "--checkpoint-every",
-        type=integer_flag,
-        default=default["checkpoint_every"],
-        help="updates between checkpoints (default %(default)s)",
-    )
-    parser.add_argument(
-        "--num-collectors", type=integer_flag, default=default["num_collectors"],
-        help="collector workers: N splits --num-envs over N workers (local backend: 1 collects in this "
-        "process)",
     )  # fmt: skip
     hosts = parser.add_argument_group("collector workers on several hosts (docs/TRAINING.md)")
     hosts.add_argument(
@@ -119,30 +101,6 @@ def build_parser() -> argparse.ArgumentParser:
         "naming it (a host cut off from the network sends no error; default 3600)",
     )  # fmt: skip
     parser.add_argument(
-        "--threads", type=integer_flag, default=default["threads"],
-        help="torch threads of each process that steps environments (default %(default)s: at 16 "
-        "environments one thread steps faster than two, docs/BENCHMARKS.md; use --num-collectors "
-        "for more cores). Other counts round some sums otherwise: the numbers move in their last digits",
-    )  # fmt: skip
-    parser.add_argument(
-        "--eval-envs",
-        type=integer_flag,
-        default=default["eval_envs"],
-        help="fixed environments that score the candidate sequences after every update, which "
-        "chooses the best sequence (default %(default)s)",
-    )
-    parser.add_argument(
-        "--eval-candidates", type=integer_flag, default=default["eval_candidates"],
-        help="the rollout's best whole episodes scored after every update beside the deterministic "
-        "sequence, as candidates for the best sequence (default %(default)s; with --eval-draws 0, "
-        "0 scores the deterministic sequence only, as SB3's EvalCallback)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--eval-draws", type=integer_flag, default=default["eval_draws"],
-        help="whole sequences drawn afresh from the policy after every update and scored as "
-        "candidates too, from their own random stream, so the training is unchanged (default %(default)s)",
-    )  # fmt: skip
-    parser.add_argument(
         "--no-progress", action="store_true",
         help="no progress bar: one line an update instead (rollout reward, F1, success, best candidate, time "
         "taken and to go), for the log of a run in the background",
@@ -153,7 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     for f in FLAGS:
         table.add_argument(
             "--" + f.name.replace("_", "-"), type=flag_type(f.name), default=None,
-            help=f"{f.metadata['help']} (default {f.default}: {f.metadata['source']})",
+            help=f"{f.metadata['help']} (default {f.default}: {f.metadata['source']}; "
+            f"{f.metadata['check'][0]})",
         )  # fmt: skip
     return parser
 
@@ -161,13 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
 def resolve_config(args: argparse.Namespace) -> RunConfig:
     """The run's configuration from parsed flags (``agents.config.make_run_config``)."""
     return make_run_config(
-        scenario=args.scenario, manifest=args.manifest, num_envs=args.num_envs,
-        total_frames=args.total_frames,
-        seed=args.seed, device=args.device, num_collectors=args.num_collectors,
-        checkpoint_every=args.checkpoint_every, eval_envs=args.eval_envs,
-        eval_candidates=args.eval_candidates, eval_draws=args.eval_draws, threads=args.threads,
-        **{f.name: getattr(args, f.name) for f in FLAGS},
-    )  # fmt: skip
+        **{f.name: getattr(args, f.name) for f in RUN_FLAGS}, **{f.name: getattr(args, f.name) for f in FLAGS}
+    )
 
 
 def distributed_settings(args: argparse.Namespace) -> Distributed | None:

@@ -43,6 +43,7 @@ import copy
 import json
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -52,9 +53,8 @@ from agents.candidates import candidate_sequences, identifying_sequence, policy_
 from agents.checkpoint import CheckpointError, load_checkpoint, restore_rng, save_checkpoint
 from agents.collectors import InFlight, make_collector
 from agents.config import RunConfig
-from agents.distributed import Distributed, broken_connection, close_collector, lost_worker
+from agents.distributed import Distributed, collecting
 from agents.figures import plot_actuators, plot_reward
-from agents.interrupt import reliable_interrupt
 from agents.metrics import (
     METRICS,
     episode_stats,
@@ -81,22 +81,6 @@ from vecsim.inputs.scenario import load_scenario
 from vecsim.inputs.sequence import sequence_to_json
 
 BEST_KEYS = {"update", "frames", "eval_return", "candidate", "actions", "networks"}  # the checkpoint's best
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C or SIGTERM during training: ``update`` is the last update done, ``advice`` what
-    resumes it, ``reason`` what stopped it, ``exit_code`` the shell's for that signal."""
-
-    def __init__(self, update: int, checkpointed: int, signal_name: str = "SIGINT"):
-        super().__init__(update)
-        self.update = update
-        self.reason = "interrupted" if signal_name == "SIGINT" else f"stopped by {signal_name}"
-        self.exit_code = 143 if signal_name == "SIGTERM" else 130
-        self.advice = (
-            f"--resume continues from update {checkpointed}"
-            if checkpointed
-            else "no checkpoint was written yet"
-        )
 
 
 class RolloutProgress:
@@ -170,6 +154,41 @@ def train(
         )
 
 
+@dataclass
+class Learner:
+    """The networks and what updates them (``agents.ppo``)."""
+
+    actor: torch.nn.Module
+    critic: torch.nn.Module
+    loss: torch.nn.Module
+    advantage: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    buffer: object
+
+    @classmethod
+    def build(cls, ppo, act_dim: int, frames_per_batch: int) -> Learner:
+        """In the order that draws the networks' initial weights from torch's stream."""
+        actor, critic = make_actor(1, act_dim, ppo), make_critic(1, ppo)  # the observation: the slot
+        loss = make_loss(actor, critic, ppo)
+        advantage, optimizer = make_advantage(critic, ppo), make_optimizer(loss, ppo)
+        return cls(actor, critic, loss, advantage, optimizer, make_buffer(frames_per_batch, ppo))
+
+    def modules(self) -> dict:
+        return {"actor": self.actor, "critic": self.critic, "optimizer": self.optimizer}
+
+
+@dataclass
+class Progress:
+    """Where the run stands: the updates and frames done, the last update checkpointed, the
+    metric rows, and the best update so far (``BEST_KEYS``)."""
+
+    update: int = 0
+    frames: int = 0
+    checkpointed: int = 0
+    rows: list = field(default_factory=list)
+    best: dict | None = None
+
+
 def _train(
     config: RunConfig,
     out: Path,
@@ -182,7 +201,6 @@ def _train(
     on_checkpoint,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
-    ppo = config.ppo
     manifest, scenario = load_manifest(config.manifest), load_scenario(config.scenario)
     torch.manual_seed(config.seed)
     local = config.num_collectors == 1 and distributed is None  # else they live in collector workers
@@ -191,152 +209,146 @@ def _train(
         config.num_envs if local else 1, manifest, scenario, seed=config.seed, device=config.device,
         step_counter=counter,
     )  # fmt: skip
-    obs_dim, act_dim = 1, env.action_spec.shape[-1]
-    actor, critic = make_actor(obs_dim, act_dim, ppo), make_critic(obs_dim, ppo)
-    loss, advantage = make_loss(actor, critic, ppo), make_advantage(critic, ppo)
-    optimizer = make_optimizer(loss, ppo)
-    frames_per_batch = config.frames_per_update
-    buffer = make_buffer(frames_per_batch, ppo)
-    modules = {"actor": actor, "critic": critic, "optimizer": optimizer}
-    best = None  # the best update so far: update, frames, eval_return, networks
+    learner = Learner.build(config.ppo, env.action_spec.shape[-1], config.frames_per_update)
     evaluator = DeployerCore(manifest, scenario, config.eval_envs, seed=config.seed + 1, device=config.device)
-    update, frames, rows = 0, 0, []
-    state = None
-    if resume:  # refused (CheckpointError) before anything in out is written
-        state = load_checkpoint(out / "checkpoint.pt", config)
-        try:
-            actor.load_state_dict(state["actor"])
-            critic.load_state_dict(state["critic"])
-            optimizer.load_state_dict(state["optimizer"])
-        except (KeyError, TypeError, ValueError, RuntimeError) as err:
-            raise CheckpointError(
-                f"{out / 'checkpoint.pt'}: damaged networks or optimiser ({str(err)[:200]})"
-            ) from None
-        update, frames = state["update"], state["frames"]
-        best = state.get("best")
-        if not isinstance(best, dict) or not BEST_KEYS <= best.keys():
-            raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged checkpoint (no best update)")
-        try:
-            InFlight.check(state.get("in_flight"), env, config)
-        except ValueError as err:
-            raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged running episodes ({err})") from None
-        rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
-        if [r["update"] for r in rows] != list(range(1, update + 1)) or rows and rows[-1]["frames"] != frames:
-            raise CheckpointError(
-                f"{out / 'metrics.csv'} does not hold a row for every update up to {update} ({frames} "
-                f"frames) that {out / 'checkpoint.pt'} has trained ({len(rows)} rows): the run's metrics "
-                "were lost or replaced, so its summary could not be written; start a new run (--overwrite)"
-            )
+    state, run = load_state(out, config, learner, env) if resume else (None, Progress())  # before any write
     write_text(out / "config.json", json.dumps(config.to_dict(), indent=2, sort_keys=True))
-    if best is not None:
-        write_best(out, best, config)  # best/ as of the checkpoint, whatever a killed run left there
-    checkpointed = update
-    total_updates = -(-config.total_frames // frames_per_batch)
-    remaining = total_updates - update
+    if run.best is not None:
+        write_best(out, run.best, config)  # best/ as of the checkpoint, whatever a killed run left there
+    total_updates = -(-config.total_frames // config.frames_per_update)
+    remaining = total_updates - run.update
     if stop_after is not None:
-        remaining = min(remaining, stop_after - update)
+        remaining = min(remaining, stop_after - run.update)
     if remaining > 0:
-        resumed = state["in_flight"] if state is not None else None
         collector, in_flight = make_collector(
-            config, env, actor, remaining * frames_per_batch, resumed, update, distributed
-        )
-        # torch's stream after the collector's own first reset
+            config, env, learner.actor, remaining * config.frames_per_update,
+            state["in_flight"] if state is not None else None, run.update, distributed,
+        )  # fmt: skip
         if state is not None:
-            try:
-                restore_rng(state)
-            except (KeyError, TypeError, ValueError, RuntimeError) as err:
-                collector.shutdown()
-                raise CheckpointError(
-                    f"{out / 'checkpoint.pt'}: damaged random streams ({str(err)[:200]})"
-                ) from None
+            restore_streams(out, state, collector)  # torch's stream after the collector's first reset
         writer = tensorboard_writer(out)
-        bar = tqdm(total=total_updates * frames_per_batch, initial=frames, unit="frame", disable=not progress)
-        follower = RolloutProgress(bar, counter, frames, follow=progress)
-        lost = None  # the WorkerLost of a distributed worker that failed
-        with reliable_interrupt() as interrupt:  # Ctrl-C is not lost inside torch.compile
-            try:
-                started, first = time.perf_counter(), update  # for the lines' time to go
-                since = started
-                for batch in collector:
-                    stats = episode_stats(batch)
-                    losses = ppo_update(batch, loss, advantage, optimizer, buffer, ppo)
-                    if not local:
-                        collector.update_policy_weights_()
-                    update += 1
-                    frames += batch.numel()
-                    candidates = candidate_sequences(
-                        policy_net(actor), batch, evaluator, config.eval_candidates, config.eval_draws,
-                        seed=draw_seed(config.seed, update),
+        bar = tqdm(total=total_updates * config.frames_per_update, initial=run.frames, unit="frame",
+                   disable=not progress)  # fmt: skip
+        follower = RolloutProgress(bar, counter, run.frames, follow=progress)
+        clock = UpdateClock(run.update, total_updates)
+        closers = [follower.close, bar.close] + ([writer.close] if writer is not None else [])
+        with collecting(collector, distributed, config, run, closers) as ending:
+            for batch in collector:
+                stats = episode_stats(batch)
+                losses = ppo_update(batch, learner.loss, learner.advantage, learner.optimizer, learner.buffer,
+                                    config.ppo)  # fmt: skip
+                if not local:
+                    collector.update_policy_weights_()
+                run.update, run.frames = run.update + 1, run.frames + batch.numel()
+                row, actions = evaluate_update(run, stats, losses, batch, learner, evaluator, config)
+                keep_best(run, row, actions, learner, out, config)
+                record(run, row, out, writer, follower, bar)
+                if run.update % config.checkpoint_every == 0 or run.update == total_updates:
+                    save_checkpoint(
+                        out / "checkpoint.pt", run.update, run.frames, networks(learner.modules()),
+                        in_flight.read(), config, run.best,
                     )  # fmt: skip
-                    scores = score_candidates(candidates, evaluator, config.seed + 1)
-                    pick = max(range(len(scores)), key=lambda i: (scores[i]["eval_return"], -i))
-                    row = {"update": update, "frames": frames, **stats, **losses, **scores[0],
-                           "candidate": pick, "candidate_return": scores[pick]["eval_return"]}  # fmt: skip
-                    if best is None or row["candidate_return"] > best["eval_return"]:  # the first, on a tie
-                        best = {"update": update, "frames": frames, "eval_return": row["candidate_return"],
-                                "candidate": pick, "actions": candidates[pick],
-                                "networks": networks(modules)}  # fmt: skip
-                        write_best(out, best, config)
-                    rows.append(row)
-                    write_metrics(out / "metrics.csv", rows)
-                    if writer is not None:
-                        for key in METRICS[2:]:
-                            writer.add_scalar(key, row[key], frames)
-                    follower.rollout_done(frames)
-                    bar.set_postfix(
-                        reward=f"{stats['mean_episode_reward']:.3f}", f1=f"{stats['mean_final_f1']:.2f}",
-                        fuel=f"{stats['mean_thruster_cost']:.3f}",
-                    )  # fmt: skip
-                    if update % config.checkpoint_every == 0 or update == total_updates:
-                        save_checkpoint(
-                            out / "checkpoint.pt",
-                            update,
-                            frames,
-                            networks(modules),
-                            in_flight.read(),
-                            config,
-                            best,
-                        )
-                        checkpointed = update
-                        if on_checkpoint is not None:
-                            on_checkpoint()
-                    if log_lines:  # after the checkpoint: a failing stdout loses no update
-                        now = time.perf_counter()
-                        left = (now - started) / (update - first) * (total_updates - update)
-                        line = update_line(
-                            row, total_updates, best["update"], best["eval_return"], now - since, left
-                        )
-                        print(line, flush=True)
-                        since = now
-                    if on_update is not None and on_update(update, frames, policy_net(actor)):
-                        break
-            except KeyboardInterrupt:
-                pass  # Ctrl-C: reported below, once everything is closed
-            except Exception as err:
-                if distributed is not None and not interrupt.pressed and broken_connection(err):
-                    per = config.num_envs // config.num_collectors
-                    lost = lost_worker(
-                        collector, err, update, checkpointed, [k * per for k in range(config.num_collectors)]
-                    )
-                elif not interrupt.pressed:  # else a collector worker that the same Ctrl-C stopped
-                    raise
-            finally:
-                pressed = interrupt.caught()  # first: no retry may cut the cleanup short
-                follower.close()
-                bar.close()
-                if distributed is not None:
-                    close_collector(collector, failed=lost is not None or pressed)
-                else:
-                    collector.shutdown()
-                if writer is not None:
-                    writer.close()
-            if pressed:  # also when a swallowed Ctrl-C let the loop end by itself
-                raise TrainingInterrupted(update, checkpointed, interrupt.signal_name)
-            if lost is not None:
-                raise lost
-    if update < total_updates:
-        return {"update": update, "frames": frames, "finished": False}
-    return finish(config, out, rows, best)
+                    run.checkpointed = run.update
+                    if on_checkpoint is not None:
+                        on_checkpoint()
+                if log_lines:  # after the checkpoint: a failing stdout loses no update
+                    print(clock.line(row, run), flush=True)
+                if on_update is not None and on_update(run.update, run.frames, policy_net(learner.actor)):
+                    break
+        ending.raise_it()
+    if run.update < total_updates:
+        return {"update": run.update, "frames": run.frames, "finished": False}
+    return finish(config, out, run.rows, run.best)
+
+
+def load_state(out: Path, config: RunConfig, learner: Learner, env) -> tuple[dict, Progress]:
+    """The checkpoint of ``out`` loaded into ``learner``, and the progress it holds; every
+    problem is a CheckpointError naming the file, raised before anything in ``out`` is written."""
+    state = load_checkpoint(out / "checkpoint.pt", config)
+    try:
+        learner.actor.load_state_dict(state["actor"])
+        learner.critic.load_state_dict(state["critic"])
+        learner.optimizer.load_state_dict(state["optimizer"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise CheckpointError(
+            f"{out / 'checkpoint.pt'}: damaged networks or optimiser ({str(err)[:200]})"
+        ) from None
+    update, frames, best = state["update"], state["frames"], state.get("best")
+    if not isinstance(best, dict) or not BEST_KEYS <= best.keys():
+        raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged checkpoint (no best update)")
+    try:
+        InFlight.check(state.get("in_flight"), env, config)
+    except ValueError as err:
+        raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged running episodes ({err})") from None
+    rows = [r for r in read_metrics(out / "metrics.csv") if r["update"] <= update]
+    if [r["update"] for r in rows] != list(range(1, update + 1)) or rows and rows[-1]["frames"] != frames:
+        raise CheckpointError(
+            f"{out / 'metrics.csv'} does not hold a row for every update up to {update} ({frames} "
+            f"frames) that {out / 'checkpoint.pt'} has trained ({len(rows)} rows): the run's metrics "
+            "were lost or replaced, so its summary could not be written; start a new run (--overwrite)"
+        )
+    return state, Progress(update, frames, update, rows, best)
+
+
+def restore_streams(out: Path, state: dict, collector) -> None:
+    """torch's random streams as the checkpoint saved them (CheckpointError when damaged)."""
+    try:
+        restore_rng(state)
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        collector.shutdown()
+        raise CheckpointError(f"{out / 'checkpoint.pt'}: damaged random streams ({str(err)[:200]})") from None
+
+
+def evaluate_update(run: Progress, stats, losses, batch, learner: Learner, evaluator, config) -> tuple:
+    """The update's metric row and the actions of its best candidate: the deterministic sequence,
+    the rollout's best episodes and fresh policy draws, scored on the evaluation environments."""
+    candidates = candidate_sequences(
+        policy_net(learner.actor), batch, evaluator, config.eval_candidates, config.eval_draws,
+        seed=draw_seed(config.seed, run.update),
+    )  # fmt: skip
+    scores = score_candidates(candidates, evaluator, config.seed + 1)
+    pick = max(range(len(scores)), key=lambda i: (scores[i]["eval_return"], -i))
+    row = {"update": run.update, "frames": run.frames, **stats, **losses, **scores[0],
+           "candidate": pick, "candidate_return": scores[pick]["eval_return"]}  # fmt: skip
+    return row, candidates[pick]
+
+
+def keep_best(run: Progress, row: dict, actions, learner: Learner, out: Path, config: RunConfig) -> None:
+    """The update becomes the best when its candidate beats the best so far (the first, on a tie)."""
+    if run.best is None or row["candidate_return"] > run.best["eval_return"]:
+        run.best = {"update": run.update, "frames": run.frames, "eval_return": row["candidate_return"],
+                    "candidate": row["candidate"], "actions": actions,
+                    "networks": networks(learner.modules())}  # fmt: skip
+        write_best(out, run.best, config)
+
+
+def record(run: Progress, row: dict, out: Path, writer, follower, bar) -> None:
+    """The row in metrics.csv, TensorBoard and the progress bar."""
+    run.rows.append(row)
+    write_metrics(out / "metrics.csv", run.rows)
+    if writer is not None:
+        for key in METRICS[2:]:
+            writer.add_scalar(key, row[key], run.frames)
+    follower.rollout_done(run.frames)
+    bar.set_postfix(reward=f"{row['mean_episode_reward']:.3f}", f1=f"{row['mean_final_f1']:.2f}",
+                    fuel=f"{row['mean_thruster_cost']:.3f}")  # fmt: skip
+
+
+class UpdateClock:
+    """The seconds of each update and the time the remaining ones take at the pace so far."""
+
+    def __init__(self, first: int, total_updates: int):
+        self.first, self.total = first, total_updates
+        self.started = self.since = time.perf_counter()
+
+    def line(self, row: dict, run: Progress) -> str:
+        now = time.perf_counter()
+        left = (now - self.started) / (run.update - self.first) * (self.total - run.update)
+        line = update_line(
+            row, self.total, run.best["update"], run.best["eval_return"], now - self.since, left
+        )
+        self.since = now
+        return line
 
 
 def draw_seed(seed: int, update: int) -> int:

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.stats import binomtest
 from tqdm import tqdm
 
 from agents.figures import pyplot
@@ -36,12 +36,10 @@ from vecsim.physics.noise import scale_noise
 COLUMNS = ["kind", "multiplier", "responses", "correct", "accuracy", "ci_low", "ci_high"]
 
 
-def wilson(correct: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval of a proportion."""
-    p = correct / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
+def wilson(correct: int, n: int) -> tuple[float, float]:
+    """95% Wilson score interval of the proportion ``correct`` of ``n`` (scipy's binomtest)."""
+    interval = binomtest(correct, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(interval.low), float(interval.high)
 
 
 def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:

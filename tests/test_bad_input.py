@@ -22,8 +22,8 @@ import torch
 from agents.design import main as design
 from agents.train import main as train
 from eval.baselines import main as baselines
+from eval.bench.cli import main as bench
 from eval.bench.compare_softdtw import main as compare
-from eval.bench.throughput import main as bench
 from eval.classifiers import main as classifiers
 from eval.excite import main as excite
 from eval.identify import main as identify
@@ -242,9 +242,9 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--clip-range", "-1"], "--clip-range must be > 0 and <= 10, got -1.0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--ent-coef", "nan"], "--ent-coef must be finite"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--batch-size", "100"], "--batch-size 100 is larger than a rollout"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-envs", "0"], "--eval-envs must be >= 1, got 0"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-candidates", "-1"], "--eval-candidates must be >= 0, got -1"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-draws", "-2"], "--eval-draws must be >= 0, got -2"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-envs", "0"], "--eval-envs must be in 1..1,000,000, got 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-candidates", "-1"], "--eval-candidates must be in 0..1,000, got -1"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-draws", "-2"], "--eval-draws must be in 0..1,000, got -2"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--collector-backend", "ray"], "argument --collector-backend: invalid choice"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--collector-backend", "distributed", "--master-port", "70000"],
      "argument --master-port: must be an integer in 1..65533"),
@@ -254,11 +254,11 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--collector-backend", "distributed", "--rollout-timeout", "-1"],
      "argument --rollout-timeout: must be a finite number > 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--rollout-timeout", "60"], "--rollout-timeout: only with --collector-backend"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--threads", "0"], "--threads must be >= 1, got 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--threads", "0"], "--threads must be in 1..1,024, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--log-std-max", "wide"], "must be a number or none, got 'wide'"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--log-std-max", "0"], "--log-std-max must be > log_std_init (0), got 0.0"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--threads", "5000"], "--threads must be <= 1024, got 5000"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "0"], "--num-envs must be >= 1, got 0"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--threads", "5000"], "--threads must be in 1..1,024, got 5000"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "0"], "--num-envs must be in 1..1,000,000, got 0"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "sprint"], "unknown scenario 'sprint'"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "100000"], "3,000,000 spacecraft; at most 1,000,000"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--manifest", "{binary}"], "not a text file in UTF-8"),
@@ -289,8 +289,8 @@ CASES = [
     (train, [*TRAIN, "--out", "{tmp}/t", "--scenario", "{realis1}"], "classifier.realisations must be in 2..10000, got 1"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--gamma", "5e-324"], "argument --gamma: must be 0 or at least 2.23e-308"),
     (train, [*TRAIN, "--out", "{tmp}/t", "--num-envs", "1_6"], "argument --num-envs: must be an integer, got '1_6'"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--total-frames", "99999999999999999999"], "--total-frames must be at most 1e+10"),
-    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-draws", "100000"], "--eval-draws must be at most 1000"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--total-frames", "99999999999999999999"], "--total-frames must be in 1..10,000,000,000"),
+    (train, [*TRAIN, "--out", "{tmp}/t", "--eval-draws", "100000"], "--eval-draws must be in 0..1,000"),
     (train, [*TRAIN, "--out", "{tmp}/ctl\x1b[31m"], "holds a control character; give a printable path"),
     (train, [*TRAIN, "--out", "{tmp}/new\nline"], "holds a control character; give a printable path"),
     (design, ["--max-slots", "1", "--out", "{tmp}/d1", "--realisations", "1"], "argument --realisations: must be at least 2"),

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from sklearn.base import clone, is_clusterer
 from sklearn.metrics import adjusted_rand_score
 from tslearn.clustering import EmptyClusterError as TslearnEmptyClusterError
 from tslearn.clustering import TimeSeriesKMeans
@@ -119,3 +120,15 @@ def test_bad_input_and_api():
         SoftDTWKMeans().predict(X)
     with pytest.raises(ValueError, match="random_state has 2 entries for 3 problems"):
         SoftDTWKMeans(n_clusters=2, random_state=[1, 2]).fit_batch(np.zeros((3, 6, 5, 2)))
+
+
+def test_the_kmeans_is_a_scikit_learn_estimator(responses):
+    model = SoftDTWKMeans(n_clusters=3, gamma=0.5, random_state=4)
+    twin = clone(model)
+    assert twin.get_params() == model.get_params() and twin is not model
+    assert repr(model) == "SoftDTWKMeans(gamma=0.5, random_state=4)"
+    assert model.set_params(max_iter=5).max_iter == 5
+    X = responses[0][0]
+    labels = model.fit_predict(X)
+    np.testing.assert_array_equal(labels, twin.set_params(max_iter=5).fit(X).labels_)
+    assert is_clusterer(model)

@@ -13,6 +13,7 @@ MAX_GYRO_RATE = 10.0  # rad/s (573 deg/s): above the measurement range of spacec
 MAX_SEED = 2**31 - 1  # numpy RandomState takes 32-bit seeds; offsets (seed + 1, ...) need headroom
 MAX_SPACECRAFT = 1_000_000  # simulated at once: about 2 GB of state and response at the shipped sizes
 MAX_FRAMES = 10**10  # environment steps of a training: a Table 1 run takes 1e6 to 1e7 in hours here
+MAX_THREADS = 1024  # torch threads of a process: beyond any host's cores
 MAX_CANDIDATES = 1000  # sequences a training scores after every update (rollout episodes, policy draws)
 MIN_REALISATIONS = 2  # noisy responses per configuration that calibrate a classifier: one has no spread
 MAX_SERIES = 100_000  # samples of a classifier series: soft-DTW's cost and memory go with their square

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from sklearn.base import BaseEstimator, ClusterMixin
+from sklearn.utils import check_random_state
 
 from vecsim.softdtw.barycenter import softdtw_barycenter
 from vecsim.softdtw.metric import cdist_soft_dtw, check_gamma
@@ -40,7 +42,7 @@ class EmptyClusterError(ValueError):
 
 
 def _random_states(random_state, n: int) -> list[np.random.RandomState]:
-    """One numpy RandomState per problem, as sklearn's ``check_random_state`` makes them.
+    """One numpy RandomState per problem (sklearn's ``check_random_state`` of each seed).
 
     An int (or None) seeds every problem alike, as solving each alone with that seed would; a
     sequence gives one seed (or RandomState) per problem.
@@ -51,15 +53,7 @@ def _random_states(random_state, n: int) -> list[np.random.RandomState]:
         seeds = list(random_state)
     else:
         seeds = [random_state] * n
-    states = []
-    for seed in seeds:
-        if isinstance(seed, np.random.RandomState):
-            states.append(seed)
-        elif seed is None:
-            states.append(np.random.mtrand._rand)
-        else:
-            states.append(np.random.RandomState(int(seed)))
-    return states
+    return [check_random_state(seed) for seed in seeds]
 
 
 def _as_dataset(X, what: str = "X") -> torch.Tensor:
@@ -70,7 +64,7 @@ def _as_dataset(X, what: str = "X") -> torch.Tensor:
     raise ValueError(f"{what} must have shape (n_ts, sz, d), got {tuple(X.shape)}")
 
 
-class SoftDTWKMeans:
+class SoftDTWKMeans(ClusterMixin, BaseEstimator):
     """k-means under soft-DTW, with ``tslearn.clustering.TimeSeriesKMeans``'s parameters.
 
     Parameters: ``n_clusters`` (3), ``gamma`` (1.0, tslearn's ``metric_params={"gamma": ...}``),
@@ -161,10 +155,6 @@ class SoftDTWKMeans:
             return self._assign(X, torch.as_tensor(self.cluster_centers_))[0].numpy()
         X = _as_dataset(X)
         return self._assign(X[None], torch.as_tensor(self.cluster_centers_)[None])[0][0].numpy()
-
-    def fit_predict(self, X, y=None) -> np.ndarray:
-        """``fit(X)`` then the labels of X."""
-        return self.fit(X).labels_
 
     # ------------------------------------------------------------------ the algorithm
     def _cdist(self, X: torch.Tensor, Y: torch.Tensor) -> torch.Tensor:

@@ -118,8 +118,8 @@ def _classifier_summary(path: Path) -> dict:
 def produce(workdir: Path) -> dict:
     from agents.train import main as train
     from eval.baselines import main as baselines
+    from eval.bench.cli import main as bench
     from eval.bench.compare_softdtw import main as compare
-    from eval.bench.throughput import main as bench
     from eval.identify import main as identify
     from eval.robustness import main as robustness
     from vecsim.physics.simulate import main as simulate

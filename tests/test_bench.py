@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from eval.bench.throughput import main
+from eval.bench.cli import main
 from tests.helpers import training_flags
 
 

@@ -2,7 +2,7 @@
 
 import json
 
-from eval.bench.throughput import main
+from eval.bench.cli import main
 
 
 def test_bench_env_reports_both_environments_and_both_modes(capsys):

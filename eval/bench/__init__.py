@@ -5,7 +5,8 @@
 * ``workloads``: clustering problems made by the simulator;
 * ``compare_softdtw``: soft-DTW, barycenters and k-means against tslearn
   (``python -m eval.bench.compare_softdtw``);
-* ``throughput``: simulator, environment and training benchmarks (``python -m eval.bench``).
+* ``sim``, ``env``, ``train``, ``update``, ``design``: the benchmarks, one module each, run by
+  ``cli`` (``python -m eval.bench``).
 """
 
 import warnings

@@ -1,7 +1,7 @@
-"""``python -m eval.bench {sim,env,train,update,design}``: see ``eval.bench.throughput``."""
+"""``python -m eval.bench {sim,env,train,update,design}``: see ``eval.bench.cli``."""
 
 import sys
 
-from eval.bench.throughput import main
+from eval.bench.cli import main
 
 sys.exit(main())

@@ -1,4 +1,5 @@
-"""--num-collectors > 1: environments split over TorchRL worker processes."""
+"""agents.collectors: the rollouts, in this process or split over TorchRL worker processes
+(--num-collectors > 1), and episodes that run on from one rollout into the next."""
 
 import numpy as np
 import pytest
@@ -7,8 +8,9 @@ from torchrl.envs.utils import step_mdp
 
 from agents.candidates import policy_net
 from agents.collectors import make_collector
-from agents.metrics import read_metrics
-from agents.ppo import make_actor
+from agents.config import make_run_config
+from agents.metrics import episode_stats, read_metrics
+from agents.ppo import make_actor, make_advantage, make_critic
 from agents.train import build_parser, main, resolve_config
 from agents.trainer import train
 from tests.helpers import TWO_COLLECTORS, training_flags
@@ -99,3 +101,44 @@ def test_workers_draw_their_own_policy_noise_and_count_their_steps(tmp_path):
     assert int(counter) == batch.numel() == 16
     # environment 0 of worker 0 and environment 0 of worker 1 see the same observations
     assert not torch.equal(batch["action"][0], batch["action"][2])
+
+
+def test_an_episode_spanning_two_rollouts_is_one_episode():
+    """Episodes run on into the next rollout: its first step continues the slot count, the
+    metrics count the episode once, where it ends, with its whole return, and GAE bootstraps the
+    first rollout's last step from the critic instead of ending the episode there."""
+    config = make_run_config(num_envs=2, n_steps=3, batch_size=6, eval_envs=2)
+    env = DeployerEnv(2, seed=0)
+    torch.manual_seed(0)
+    actor, critic = make_actor(1, env.action_spec.shape[-1], config.ppo), make_critic(1, config.ppo)
+    collector, _ = make_collector(config, env, actor, 6 * 6)
+    try:
+        batches = [batch.clone() for batch in collector]
+    finally:
+        collector.shutdown()
+    steps = torch.cat(batches, dim=1)  # (2 environments, 18 steps)
+    done, reward = steps["next", "done"][..., 0], steps["next", "reward"][..., 0]
+    assert not done[:, :3].any() and done.any()  # no episode ends in the first rollout; some end later
+    for a, b in zip(batches, batches[1:]):  # a running episode's next step is its next slot
+        running = ~a["next", "done"][:, -1, 0]
+        assert torch.equal(b["observation"][running, 0], a["next", "observation"][running, -1])
+    ends = []  # (rollout, whole return, slots) of every episode, from the steps strung together
+    for e in range(2):
+        start = 0
+        for t in torch.nonzero(done[e]).reshape(-1).tolist():
+            ends.append((t // 3, float(reward[e, start : t + 1].sum()), t + 1 - start))
+            start = t + 1
+    assert any(slots > 3 for _, _, slots in ends)  # at least one episode spans rollouts
+    for k, batch in enumerate(batches):
+        mine = [(r, n) for rollout, r, n in ends if rollout == k]
+        stats = episode_stats(batch)
+        assert stats["episodes"] == len(mine)
+        if mine:
+            assert stats["mean_episode_reward"] == pytest.approx(np.mean([r for r, _ in mine]), rel=1e-5)
+            assert stats["mean_episode_slots"] == pytest.approx(np.mean([n for _, n in mine]))
+    first = batches[0]
+    with torch.no_grad():
+        make_advantage(critic, config.ppo)(first)
+        bootstrap = critic(first["next"][:, -1].clone())["state_value"][..., 0]
+    expected = first["next", "reward"][:, -1, 0] + config.ppo.gamma * bootstrap
+    torch.testing.assert_close(first["value_target"][:, -1, 0], expected, rtol=1e-5, atol=1e-6)

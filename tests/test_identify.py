@@ -234,3 +234,28 @@ def test_float32_and_jittered_timestamps_give_the_same_series():
         telemetry_series(long, np.zeros((1, 2000, 3)), 200.0, 2.0, 1000.0)
     with pytest.raises(TelemetryError, match="needs a sample at t = 0"):
         telemetry_series(t[:-1] + 0.05, rates[:, 1:], 10.0, 2.0, 1000.0)
+
+
+def test_every_method_answers_through_one_interface(classifiers):
+    """vecsim.identification.methods: each method, built for the manifest's configurations, names
+    the simulated configuration with the same keys; least squares without wheel speeds is refused."""
+    from vecsim.identification.classifier import BarycenterClassifier
+    from vecsim.identification.methods import METHODS, build_method
+    from vecsim.identification.preprocessing import TelemetryError
+
+    manifest, sequence, path = classifiers["deployer"]
+    classifier = BarycenterClassifier.load(path)
+    stage = 1
+    out = simulate(manifest, stage, sequence, realisations=2, seed=300)
+    for name in METHODS:
+        method = build_method(name, classifier, manifest, sequence, manifest.configurations)
+        results = method.identify(out["t"], out["omega_measured"], out["wheel_speed"])
+        assert [r["nearest"] for r in results] == [manifest.configurations[stage].name] * 2, name
+        assert {"configuration", "nearest", "distances", "threshold", "known"} <= set(results[0]), name
+        assert set(results[0]["distances"]) == {c.name for c in manifest.configurations}, name
+    with pytest.raises(TelemetryError, match="least squares needs the wheel speeds"):
+        build_method("lsq", classifier, manifest, sequence, manifest.configurations).identify(
+            out["t"], out["omega_measured"]
+        )
+    with pytest.raises(ValueError, match="unknown identification method 'dtw'"):
+        build_method("dtw", classifier, manifest, sequence, manifest.configurations)

@@ -1,12 +1,14 @@
 """Manifests: the shipped files load, and every documented error names its key."""
 
 import math
+import shutil
 
 import numpy as np
 import pytest
 import torch
 
-from vecsim.inputs.manifest import ManifestError, load_manifest
+from vecsim.inputs.manifest import ManifestError, config_reference, load_manifest, resolve_config_path
+from vecsim.inputs.scenario import load_scenario
 from vecsim.physics.dynamics import Plant
 from vecsim.physics.noise import draw_realisation
 
@@ -164,3 +166,15 @@ def test_unknown_file_stage_and_bad_toml(tmp_path, deployer):
         load_manifest(bad)
     with pytest.raises(ManifestError, match=r"stage 3 does not exist; valid stages are 0\.\.2"):
         deployer.configuration(3)
+
+
+def test_config_reference_names_shipped_files_and_keeps_other_paths(tmp_path):
+    speed = load_scenario("speed").source
+    assert config_reference(resolve_config_path("deployer6")) == "deployer6"
+    assert config_reference(speed, "scenario") == "speed"
+    own = tmp_path / "deployer6.toml"  # a user's copy is not the shipped file, whatever its name
+    shutil.copy(resolve_config_path("deployer6"), own)
+    assert config_reference(own) == str(own.resolve())
+    assert config_reference("deployer6") == "deployer6"  # a name stays a name
+    gone = "/elsewhere/configs/deployer6.toml"  # a file that is not here is left as it is
+    assert config_reference(gone) == gone

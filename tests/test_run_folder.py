@@ -1,7 +1,10 @@
 """A run's folder loses nothing: an overwrite keeps the old run until the new one stands, a kill
 at any step is undone by the next command, and a run whose parts do not belong together is
-refused by name."""
+refused by name; a folder names the shipped manifest and scenario by name, so that it works
+wherever it is copied, and folders written with absolute paths still read and resume."""
 
+import dataclasses
+import json
 import os
 import shutil
 import signal
@@ -11,6 +14,8 @@ import pytest
 import torch
 
 import agents.trainer
+from agents.checkpoint import load_checkpoint, save_checkpoint
+from agents.config import RunConfig, make_run_config
 from agents.run_folder import (
     ASIDE,
     DISCARDING,
@@ -26,7 +31,8 @@ from agents.train import main as train
 from eval.excite import main as excite
 from tests.helpers import checksum, run_command, training_flags
 from vecsim.inputs.cli import UsageError
-from vecsim.inputs.manifest import resolve_config_path
+from vecsim.inputs.manifest import load_manifest, resolve_config_path
+from vecsim.inputs.scenario import load_scenario
 
 
 @pytest.fixture
@@ -259,3 +265,54 @@ def test_a_classifier_in_place_of_a_checkpoint_is_named_so(run_dir, tmp_path):
     shutil.copy(run_dir / "classifier.pt", out / "checkpoint.pt")
     code, _, err = run_command(train, training_flags(out, resume=True))
     assert code == 2 and "a classifier (classifier.pt), not a checkpoint" in err, err
+
+
+def test_a_run_folder_holds_names_and_works_when_moved(run_dir, tmp_path):
+    config = json.loads((run_dir / "config.json").read_text())
+    assert (config["manifest"], config["scenario"]) == ("deployer", "speed")
+    calibration = torch.load(run_dir / "classifier.pt", weights_only=True)["calibration"]
+    assert (calibration["manifest"], calibration["scenario"]) == ("deployer", "speed")
+    moved = shutil.copytree(run_dir, tmp_path / "elsewhere" / "run")
+    run = load_run(moved)
+    assert run.manifest.name == "deployer" and run.scenario.name == "speed"
+    assert run.classifier.configurations == [c.name for c in run.manifest.configurations]
+
+
+def test_a_run_written_with_absolute_paths_still_reads_and_resumes(run_dir, tmp_path):
+    """config.json and the checkpoint of a run from before: the shipped files by absolute path.
+    They read as the same configuration, --resume's check accepts the checkpoint, and load_run
+    accepts the classifier's absolute scenario path against config.json's name."""
+    config = make_run_config(manifest="deployer6", scenario="fuel")
+    old = dataclasses.replace(
+        config, manifest=str(resolve_config_path("deployer6")), scenario=load_scenario("fuel").source
+    )
+    assert old.to_dict() != config.to_dict() and RunConfig.from_dict(old.to_dict()) == config
+    networks = {"actor": {}, "critic": {}, "optimizer": {}}
+    save_checkpoint(tmp_path / "checkpoint.pt", 3, 96, networks, None, old)
+    assert load_checkpoint(tmp_path / "checkpoint.pt", config)["update"] == 3
+    state = torch.load(run_dir / "classifier.pt", weights_only=True)
+    state["calibration"]["scenario"] = load_scenario("speed").source
+    torch.save(state, run_dir / "classifier.pt")
+    assert load_run(run_dir).scenario.name == "speed"
+
+
+def test_a_folder_named_like_a_shipped_file_does_not_hide_it(tmp_path, monkeypatch):
+    """A run's --out named fuel/ in the working directory: the name still means the shipped file."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "fuel").mkdir()
+    (tmp_path / "deployer6").mkdir()
+    assert load_scenario("fuel").source == str(resolve_config_path("scenarios/fuel"))
+    assert load_manifest("deployer6").name == "deployer6"
+    config = make_run_config(manifest="deployer6", scenario="fuel")
+    assert (config.manifest, config.scenario) == ("deployer6", "fuel")
+
+
+def test_a_relative_manifest_is_recorded_absolute_and_reads_from_anywhere(tmp_path, monkeypatch):
+    own = tmp_path / "mine.toml"
+    shutil.copy(resolve_config_path("deployer"), own)
+    monkeypatch.chdir(tmp_path)
+    config = make_run_config(manifest="mine.toml")
+    assert config.manifest == str(own.resolve())
+    monkeypatch.chdir(tmp_path.parent)
+    assert RunConfig.from_dict(config.to_dict()) == config
+    assert load_manifest(config.manifest).name == load_manifest("deployer").name

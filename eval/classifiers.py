@@ -27,15 +27,12 @@ import numpy as np
 
 from agents.run_folder import RunError, load_run
 from eval.robustness import wilson
-from vecsim.identification.least_squares import classify_telemetry
-from vecsim.identification.likelihood import classify_by_likelihood
-from vecsim.identification.preprocessing import telemetry_series
+from vecsim.identification.methods import METHODS, build_method
 from vecsim.inputs.cli import UsageError, bounded_int, input_dir, number_list, seed_int
 from vecsim.inputs.scenario import candidate_stages
 from vecsim.physics.noise import scale_noise
 from vecsim.physics.simulate import simulate
 
-METHODS = ("softdtw", "lsq", "likelihood")
 VARIED = ("both", "sensor", "actuation")
 COLUMNS = ["sequence", "method", "vary", "noise", "responses", "correct", "accuracy", "ci_low", "ci_high",
            "unknown", "slots", "thruster_on_time_s", "wheel_energy_j"]  # fmt: skip
@@ -49,6 +46,7 @@ def compare(
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
     candidates = [manifest.configuration(s) for s in stages]
+    identifiers = {m: build_method(m, classifier, manifest, sequence, candidates) for m in methods}
     counts = {(m, k): [0, 0, 0] for m in methods for k in noise}
     usage = []
     for k in noise:
@@ -60,18 +58,9 @@ def compare(
             if k == 1.0:
                 usage.append((out["thruster_on_time"].sum(-1).mean(), out["wheel_energy"].sum(-1).mean()))
             t, rates = out["t"], out["omega_measured"]
-            for method in methods:
-                if method == "softdtw":
-                    x = telemetry_series(
-                        t, rates, classifier.duration, classifier.sample_hz, classifier.rate_scale
-                    )
-                    results = classifier.classify(x)
-                elif method == "lsq":
-                    results = classify_telemetry(manifest, sequence, t, rates, out["wheel_speed"],
-                                                 configurations=candidates)  # fmt: skip
-                else:
-                    results = classify_by_likelihood(manifest, sequence, t, rates, configurations=candidates)
-                tally = counts[(method, k)]
+            for name, method in identifiers.items():
+                results = method.identify(t, rates, out["wheel_speed"])
+                tally = counts[(name, k)]
                 tally[0] += sum(r["nearest"] == candidates[index].name for r in results)
                 tally[1] += len(results)
                 tally[2] += sum(not r["known"] for r in results)

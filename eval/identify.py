@@ -36,7 +36,6 @@ import argparse
 import json
 import math
 import sys
-import zipfile
 from collections import Counter
 from pathlib import Path
 
@@ -45,9 +44,10 @@ import torch
 
 from agents.run_folder import RUN_FILES, RunError, TrainedRun, load_run
 from vecsim.identification.classifier import BarycenterClassifier, ClassifierError
-from vecsim.identification.least_squares import PARAMETERS, classify_telemetry, inertia_parameters
-from vecsim.identification.likelihood import classify_by_likelihood
+from vecsim.identification.least_squares import PARAMETERS, inertia_parameters
+from vecsim.identification.methods import METHODS, SoftDTW, build_method
 from vecsim.identification.preprocessing import TelemetryError, telemetry_series
+from vecsim.identification.telemetry import check_rates, read_telemetry, read_wheel_speeds
 from vecsim.inputs.cli import (
     UsageError,
     bounded_float,
@@ -58,121 +58,10 @@ from vecsim.inputs.cli import (
     replaceable,
     writable_dir,
 )
-from vecsim.inputs.files import read_csv_columns
-from vecsim.inputs.limits import MAX_GAMMA, MAX_GYRO_RATE, MAX_SERIES, MIN_GAMMA, RATE_SCALE_RANGE
+from vecsim.inputs.limits import MAX_GAMMA, MAX_SERIES, MIN_GAMMA, RATE_SCALE_RANGE
 from vecsim.inputs.manifest import ManifestError, load_manifest, reachable_rate
 from vecsim.inputs.scenario import load_scenario
 from vecsim.inputs.sequence import SequenceError, parse_sequence
-
-COLUMNS = ("t", "wx", "wy", "wz")
-METHODS = ("softdtw", "lsq", "likelihood")
-
-
-def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    if not zipfile.is_zipfile(path):  # else numpy tries it as a pickle and says so
-        raise TelemetryError(f"{path}: not an npz archive (numpy.savez writes a zip file)")
-    try:
-        data = np.load(path, allow_pickle=False)
-        files = sorted(data.files)
-        missing = [key for key in ("t", "omega_measured") if key not in files]
-        if missing:
-            raise TelemetryError(f"{path}: npz has no {missing[0]!r} array (arrays: {files})")
-        t, rates = data["t"], data["omega_measured"]
-    except TelemetryError:
-        raise
-    except Exception as err:  # a damaged zip, an object array, a foreign file: numpy raises many types
-        raise TelemetryError(
-            f"{path}: not a readable npz of telemetry ({type(err).__name__}: {err})"
-        ) from None
-    for name, array in (("t", t), ("omega_measured", rates)):
-        if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
-            raise TelemetryError(f"{path}: {name} holds {array.dtype} values, not real numbers")
-    if t.ndim != 1 or rates.ndim not in (2, 3):
-        raise TelemetryError(
-            f"{path}: t must be (T,) and omega_measured (T, 3) or (R, T, 3), got {t.shape} and {rates.shape}"
-        )
-    return t.astype(float), (rates[None] if rates.ndim == 2 else rates).astype(float)
-
-
-def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    columns = read_csv_columns(path, "telemetry CSV", TelemetryError)
-    missing = [c for c in COLUMNS if c not in columns]
-    if missing:
-        raise TelemetryError(f"{path}: missing column(s) {missing}; the header must be t,wx,wy,wz")
-    if not columns["t"]:
-        raise TelemetryError(f"{path}: no samples")
-    array = np.column_stack([columns[c] for c in COLUMNS])  # C order, as the npz reader gives
-    return array[:, 0], array[None, :, 1:]
-
-
-def read_wheel_speeds(path: Path, wheels: int) -> np.ndarray:
-    """Wheel speeds (R, T, M) rad/s relative to the body from a telemetry file (``read_telemetry``
-    has checked its times and rates): the npz's ``wheel_speed``, or the CSV's ``wheel1..wheelM``."""
-    path = Path(path)
-    if path.suffix.lower() == ".npz":
-        data = np.load(path, allow_pickle=False)
-        if "wheel_speed" not in data.files:
-            raise TelemetryError(
-                f"{path}: --method lsq needs the wheel speeds: npz has no 'wheel_speed' array"
-            )
-        speeds = np.asarray(data["wheel_speed"], dtype=float)
-        speeds = speeds[None] if speeds.ndim == 2 else speeds
-    else:
-        columns = read_csv_columns(path, "telemetry CSV", TelemetryError)
-        names = [f"wheel{m + 1}" for m in range(wheels)]
-        missing = [c for c in names if c not in columns]
-        if missing:
-            raise TelemetryError(f"{path}: --method lsq needs the wheel speeds: missing column(s) {missing}")
-        speeds = np.column_stack([columns[c] for c in names])[None]
-    if speeds.ndim != 3 or speeds.shape[-1] != wheels:
-        raise TelemetryError(
-            f"{path}: wheel speeds of shape {speeds.shape}, the manifest has {wheels} wheels"
-        )
-    if not np.isfinite(speeds).all():
-        bad = np.argwhere(~np.isfinite(speeds))[0]
-        raise TelemetryError(f"{path}: NaN or infinite wheel speed at sample {int(bad[1])}")
-    return speeds
-
-
-def read_telemetry(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Times (T,) s and rates (R, T, 3) rad/s from a CSV (one series) or a simulate npz."""
-    path = Path(path)
-    if path.is_dir():
-        raise TelemetryError(f"{path}: is a directory, not a telemetry file")
-    if not path.exists():
-        raise TelemetryError(f"{path}: no such telemetry file")
-    t, rates = _read_npz(path) if path.suffix.lower() == ".npz" else _read_csv(path)
-    if rates.shape[0] == 0:
-        raise TelemetryError(f"{path}: holds no series (omega_measured of shape {rates.shape})")
-    if rates.shape[-1] != 3:
-        raise TelemetryError(
-            f"{path}: rates of shape {rates.shape} have {rates.shape[-1]} components a sample, "
-            "not 3 (x, y, z)"
-        )
-    if rates.shape[-2] != t.shape[0]:
-        raise TelemetryError(f"{path}: rates of shape {rates.shape} do not match {t.shape[0]} times")
-    bad = np.argwhere(~np.isfinite(rates).all(-1) | ~np.isfinite(t)[None])
-    if len(bad):
-        raise TelemetryError(
-            f"{path}: NaN or infinite value at sample {int(bad[0][-1])} (t = {t[bad[0][-1]]})"
-        )
-    check_rates(path, t, rates, MAX_GYRO_RATE, "above the measurement range of spacecraft rate gyros")
-    steps = np.diff(t)
-    if len(steps) and (steps <= 0).any():
-        k = int(np.argmax(steps <= 0)) + 1
-        raise TelemetryError(f"{path}: time is not increasing at sample {k} (t = {t[k - 1]} then {t[k]})")
-    return t, rates
-
-
-def check_rates(path, t: np.ndarray, rates: np.ndarray, bound: float, why: str) -> None:
-    """Refuse (TelemetryError) rates (R, T, 3) rad/s of which a component exceeds ``bound``."""
-    over = np.argwhere(np.abs(rates) > bound)
-    if len(over):
-        r, k, axis = (int(i) for i in over[0])
-        raise TelemetryError(
-            f"{path}: rate {rates[r, k, axis]:.6g} rad/s about {'xyz'[axis]} at t = {t[k]:g} s is beyond "
-            f"{bound:.3g} rad/s, {why}: not a recording of this deployer in rad/s"
-        )
 
 
 def check_recorded_by(path: Path, run: TrainedRun | None, classifier: BarycenterClassifier) -> None:
@@ -304,12 +193,11 @@ def fit(args) -> int:
     return 0
 
 
-def classify_classical(
-    args, classifier: BarycenterClassifier, run: TrainedRun | None, t: np.ndarray, rates: np.ndarray
-) -> list[dict]:
-    """``--method lsq`` (with the telemetry's wheel speeds) or ``likelihood``, over the classifier's
-    configurations, with the sequence and manifest of the ``run`` (or of the classifier's
-    calibration)."""
+def identification_method(args, classifier: BarycenterClassifier, run: TrainedRun | None):
+    """The ``--method`` over the classifier's configurations, with the sequence and manifest of
+    the ``run`` (or of the classifier's calibration) for the classical methods."""
+    if args.method == "softdtw":
+        return SoftDTW(classifier)
     if run is not None:
         manifest, sequence = run.manifest, run.sequence
     else:
@@ -324,27 +212,23 @@ def classify_classical(
         sequence = parse_sequence(classifier.sequence, manifest, source=str(args.classifier))
     known = {c.name: c for c in manifest.configurations}
     candidates = [known[name] for name in classifier.configurations if name in known]
+    return build_method(args.method, classifier, manifest, sequence, candidates, alpha=args.alpha)
+
+
+def identify(method, path: Path, t: np.ndarray, rates: np.ndarray) -> list[dict]:
+    """``method``'s answers for the telemetry of ``path``, read with its wheel speeds where the
+    method needs them; the method's refusals as TelemetryError naming the file."""
+    speeds = read_wheel_speeds(path, method.manifest.n_wheels) if method.needs_wheel_speeds else None
     try:
-        if args.method == "likelihood":
-            return classify_by_likelihood(
-                manifest, sequence, t, rates, alpha=args.alpha, configurations=candidates
-            )
-        speeds = read_wheel_speeds(args.telemetry, manifest.n_wheels)
-        if speeds.shape[:2] != rates.shape[:2]:
-            raise TelemetryError(
-                f"{args.telemetry}: wheel speeds {speeds.shape} do not match rates {rates.shape}"
-            )
-        return classify_telemetry(
-            manifest, sequence, t, rates, speeds, alpha=args.alpha, configurations=candidates
-        )
+        return method.identify(t, rates, speeds, source=str(path))
     except TelemetryError:
         raise
     except torch.linalg.LinAlgError:
         raise TelemetryError(
-            f"{args.telemetry}: the telemetry does not excite the inertia (singular normal equations)"
+            f"{path}: the telemetry does not excite the inertia (singular normal equations)"
         ) from None
     except ValueError as err:
-        raise TelemetryError(f"{args.telemetry}: {err}") from None
+        raise TelemetryError(f"{path}: {err}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -426,18 +310,8 @@ def main(argv=None) -> int:
             bound = reachable_rate(manifest, float(t[-1] - t[0]))
             reach = f"what {manifest.name}'s actuators reach in the recording"
             check_rates(args.telemetry, t, rates, bound, reach)
-        if args.method != "softdtw":
-            results = classify_classical(args, classifier, run, t, rates)
-        else:
-            series = telemetry_series(
-                t,
-                rates,
-                classifier.duration,
-                classifier.sample_hz,
-                classifier.rate_scale,
-                str(args.telemetry),
-            )
-            results = classifier.classify(series)
+        method = identification_method(args, classifier, run)
+        results = identify(method, args.telemetry, t, rates)
         for k, r in enumerate(results):  # never name a configuration that a NaN chose
             if not math.isfinite(r["distances"][r["nearest"]]):
                 raise TelemetryError(
@@ -475,9 +349,8 @@ def main(argv=None) -> int:
                 origin = "calibrated on the responses it was fitted to"
             print(f"{head}configuration: unknown: nearest is {r['nearest']} at {nearest:.4g}, beyond "
                   f"the threshold {r['threshold']:.4g}, {origin}")  # fmt: skip
-        measure = {"softdtw": "soft-DTW", "lsq": "Mahalanobis^2", "likelihood": "chi-square"}[args.method]
         for name, d in r["distances"].items():
-            print(f"    {measure} to {name}: {d:.4g}")
+            print(f"    {method.measure} to {name}: {d:.4g}")
         if args.method == "lsq":
             sigma = r["inertia_sigma"]
             estimate = inertia_parameters(r["inertia"])

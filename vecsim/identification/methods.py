@@ -1,0 +1,101 @@
+"""The three identification methods behind one interface: built for a manifest's candidate
+configurations and a sequence, each answers ``identify(t, rates, wheel_speed)`` with one dict per
+telemetry series: ``configuration`` (a name, or "unknown" beyond the method's open-set threshold),
+``nearest``, ``distances`` (the method's ``measure`` to each candidate), ``threshold`` and ``known``,
+and what else the method knows (least squares: the inertia estimate with its 1-sigma).
+
+- ``softdtw``: the soft-DTW barycenter classifier (``vecsim.identification.classifier``), on the
+  classifier's preprocessing of the rates; threshold calibrated on held-out responses.
+- ``lsq``: the inertia by least squares on Euler's equation (``vecsim.identification.least_squares``),
+  the nearest configuration in Mahalanobis distance, threshold the chi-square quantile 1 - alpha;
+  needs the wheel speeds.
+- ``likelihood``: every candidate simulated under the sequence with the response changes of each
+  actuation error (``vecsim.identification.likelihood``), the most likely one, threshold the
+  chi-square quantile 1 - alpha.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vecsim.identification.classifier import BarycenterClassifier
+from vecsim.identification.least_squares import classify_telemetry
+from vecsim.identification.likelihood import classify_by_likelihood
+from vecsim.identification.preprocessing import TelemetryError, telemetry_series
+from vecsim.inputs.manifest import Manifest
+from vecsim.inputs.massprops import Configuration
+from vecsim.inputs.sequence import Sequence
+
+
+class SoftDTW:
+    """The barycenter classifier of a run or a ``classifier.pt``; its configurations are the
+    candidates."""
+
+    name, measure, needs_wheel_speeds = "softdtw", "soft-DTW", False
+
+    def __init__(self, classifier: BarycenterClassifier):
+        self.classifier = classifier
+
+    def identify(self, t: np.ndarray, rates: np.ndarray, wheel_speed=None, source: str = "") -> list[dict]:
+        """Per series of rates (R, T, 3) rad/s at times t (T,) s."""
+        c = self.classifier
+        return c.classify(telemetry_series(t, rates, c.duration, c.sample_hz, c.rate_scale, source))
+
+
+class _Classical:
+    """A method of the manifest's model: the recording's ``sequence`` and the candidate
+    ``configurations``, "unknown" beyond the chi-square quantile 1 - ``alpha``."""
+
+    def __init__(
+        self, manifest: Manifest, sequence: Sequence, configurations: list[Configuration], alpha: float = 1e-3
+    ):
+        self.manifest = manifest
+        self.sequence = sequence
+        self.configurations = list(configurations)
+        self.alpha = alpha
+
+
+class LeastSquares(_Classical):
+    name, measure, needs_wheel_speeds = "lsq", "Mahalanobis^2", True
+
+    def identify(self, t: np.ndarray, rates: np.ndarray, wheel_speed=None, source: str = "") -> list[dict]:
+        """Per series of rates (R, T, 3) rad/s with wheel speeds (R, T, M) rad/s at times t (T,) s."""
+        if wheel_speed is None:
+            raise TelemetryError(f"{source or 'telemetry'}: least squares needs the wheel speeds")
+        if wheel_speed.shape[:2] != rates.shape[:2]:
+            raise TelemetryError(
+                f"{source or 'telemetry'}: wheel speeds {wheel_speed.shape} do not match rates {rates.shape}"
+            )
+        return classify_telemetry(
+            self.manifest, self.sequence, t, rates, wheel_speed, alpha=self.alpha,
+            configurations=self.configurations,
+        )  # fmt: skip
+
+
+class Likelihood(_Classical):
+    name, measure, needs_wheel_speeds = "likelihood", "chi-square", False
+
+    def identify(self, t: np.ndarray, rates: np.ndarray, wheel_speed=None, source: str = "") -> list[dict]:
+        """Per series of rates (R, T, 3) rad/s at the manifest's gyro rate, times t (T,) s from 0."""
+        return classify_by_likelihood(
+            self.manifest, self.sequence, t, rates, alpha=self.alpha, configurations=self.configurations
+        )
+
+
+METHODS = {method.name: method for method in (SoftDTW, LeastSquares, Likelihood)}
+
+
+def build_method(
+    name: str,
+    classifier: BarycenterClassifier,
+    manifest: Manifest,
+    sequence: Sequence,
+    configurations: list[Configuration],
+    alpha: float = 1e-3,
+):
+    """The method ``name`` (a key of ``METHODS``) for a recording of ``sequence`` on ``manifest``."""
+    if name not in METHODS:
+        raise ValueError(f"unknown identification method {name!r}; known: {', '.join(METHODS)}")
+    if name == "softdtw":
+        return SoftDTW(classifier)
+    return METHODS[name](manifest, sequence, configurations, alpha)

@@ -469,7 +469,7 @@ def test_training_into_a_finished_run_is_refused_and_changes_nothing(bad, tmp_pa
 
 def test_run_files_of_different_manifests_are_refused(bad, tmp_path):
     """config.json that names another manifest than the classifier's: the eval commands refuse to
-    simulate one against the other (they used to report an accuracy of 0.143 with exit 0)."""
+    simulate one against the other, which would report an accuracy of another spacecraft."""
     import shutil
 
     run = tmp_path / "mixed"
@@ -480,7 +480,7 @@ def test_run_files_of_different_manifests_are_refused(bad, tmp_path):
     for main in (robustness, plots):
         code, _, err = run_command(main, ["--run", str(run)])
         assert code == 2 and "not the files of one run" in err, err
-    for method in ("softdtw", "lsq", "likelihood"):  # softdtw used to classify with exit 0
+    for method in ("softdtw", "lsq", "likelihood"):  # every method, soft-DTW included
         args = ["classify", "--run", str(run), "--telemetry", bad["R0"], "--method", method]
         code, _, err = run_command(identify, args)
         assert code == 2 and "not the files of one run" in err, (method, err)

@@ -5,7 +5,8 @@ import json
 import pytest
 import torch
 
-from agents.design import DesignProblem, bounded, main, within_budget
+from agents.design import main
+from agents.gradient_design import DesignProblem, bounded, within_budget
 from vecsim.inputs.action import ActionLayout
 from vecsim.inputs.scenario import load_scenario
 
@@ -107,7 +108,7 @@ def test_the_budget_holds_in_the_simulated_on_time(deployer):
 def test_a_start_from_a_given_sequence_begins_at_its_objective(deployer, tmp_path, capsys):
     """``optimise`` from given actions starts at their objective (within the margin kept from the
     bounds); ``--init`` refuses a sequence whose slots are not the manifest's."""
-    from agents.design import optimise
+    from agents.gradient_design import optimise
 
     problem = DesignProblem.build(deployer, load_scenario("speed"), 2, seed=0, smoothing=0.005)
     layout = ActionLayout.of(deployer)

@@ -162,8 +162,8 @@ def test_bad_input_is_named():
 @pytest.mark.parametrize("backend", ["torch", "kernel"])
 @pytest.mark.parametrize("bad", [float("nan"), float("inf")])
 def test_non_finite_series_and_gamma_are_refused_on_both_backends(backend, bad):
-    """Both backends refuse, where they used to answer differently (a huge finite number on the
-    kernel, NaN on torch); gamma 0 divided by zero and inf gave -inf."""
+    """Both backends refuse non-finite series and gamma, rather than answer differently (a huge
+    finite number on the kernel, NaN on torch; gamma 0 divides by zero and inf gives -inf)."""
     from vecsim.softdtw.barycenter import softdtw_barycenter
     from vecsim.softdtw.kmeans import SoftDTWKMeans
 

@@ -43,6 +43,6 @@ def test_cli_help_and_bad_flags(capsys):
     for flag in ("--n-steps", "--ent-coef", "--resume", "--num-collectors", "--checkpoint-every"):
         assert flag in text
     assert main(["--num-envs", "0", "--no-progress"]) == 2
-    assert "--num-envs must be >= 1" in capsys.readouterr().err
+    assert "--num-envs must be in 1..1,000,000, got 0" in capsys.readouterr().err
     assert main(["--scenario", "sprint"]) == 2
     assert "unknown scenario 'sprint'" in capsys.readouterr().err

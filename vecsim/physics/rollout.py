@@ -87,7 +87,8 @@ STOP = threading.Event()
 def fused_step_and_sample():
     """``step_and_sample`` compiled by ``torch.compile`` (inductor: the few hundred small tensor
     operations of a step become a few fused loops), for any batch size. The first call in a
-    process compiles it (about 20 s here; a few seconds once inductor's on-disk cache holds it)."""
+    process compiles it (tens of seconds on a small CPU; a few once inductor's on-disk cache
+    holds it)."""
     global _fused
     if _fused is None:
         _fused = torch.compile(step_and_sample, dynamic=True)

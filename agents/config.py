@@ -210,6 +210,17 @@ class RunConfig:
         data["ppo"] = PPOConfig(**data.get("ppo", {}))
         data.setdefault("eval_draws", 0)  # a config.json without the key scored no fresh draws
         data.setdefault("threads", 1)
+        for f in RUN_FLAGS:  # a count edited by hand (1e400 reads as inf) is refused by its name
+            low, high, value = f.metadata["low"], f.metadata["high"], data.get(f.name)
+            if low is None or f.name not in data:
+                continue
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or not (value >= low and (high is None or value <= high))
+            ):
+                within = ("in " if high is not None else "") + run_setting_range(low, high)
+                raise ValueError(f"{f.name} must be an integer {within}, got {value!r}")
         return cls(**data)
 
 

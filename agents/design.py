@@ -40,7 +40,15 @@ from agents.run_folder import RunFolder
 from vecsim.episodes.calibration import calibrate_classifier
 from vecsim.episodes.core import DeployerCore
 from vecsim.inputs.action import ActionLayout
-from vecsim.inputs.cli import UsageError, bounded_int, output_dir, positive_float, positive_int, seed_int
+from vecsim.inputs.cli import (
+    UsageError,
+    bounded_int,
+    interrupted,
+    output_dir,
+    positive_float,
+    positive_int,
+    seed_int,
+)
 from vecsim.inputs.files import replacing, write_text
 from vecsim.inputs.limits import MIN_REALISATIONS
 from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
@@ -239,6 +247,8 @@ def main(argv=None) -> int:
     except (ManifestError, ScenarioError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted(args.out)
     slots = f"{summary['slots']} slot{'s' * (summary['slots'] != 1)}"
     print(f"designed {summary['candidates']} sequences in {summary['wall_s']:.0f} s -> {args.out}")
     print(

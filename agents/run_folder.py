@@ -49,10 +49,13 @@ from vecsim.inputs.manifest import Manifest, ManifestError, config_reference, lo
 from vecsim.inputs.scenario import Scenario, ScenarioError, candidate_stages, load_scenario
 from vecsim.inputs.sequence import Sequence, SequenceError, load_sequence, sequence_to_json
 
-RUN_FILES = (  # everything a command writes into a run folder (training, design, excitation)
+DERIVED_FILES = (  # what the eval commands write into a run's folder about it (eval.plots, eval.robustness)
+    "responses.png", "barycenters.png", "robustness.csv", "robustness_sensor.png", "robustness_actuation.png",
+)  # fmt: skip
+RUN_FILES = (  # everything a command writes into a run folder (training, design, excitation, eval)
     "config.json", "metrics.csv", "metrics.tmp", "tb", "checkpoint.pt", "checkpoint.tmp", "best",
     "best_sequence.json", "classifier.pt", "reward.png", "actuators.png", "summary.json",
-    "design.csv", "objective.png",
+    "design.csv", "objective.png", *DERIVED_FILES,
 )  # fmt: skip
 ASIDE = ".old-run"
 MOVING, RESTORING, DISCARDING = f"{ASIDE}.moving", f"{ASIDE}.restoring", f"{ASIDE}.discarding"
@@ -65,6 +68,28 @@ class RunError(ValueError):
 
 
 # ------------------------------------------------------------------------------------ writing
+def run_owning(path: Path) -> Path | None:
+    """The run folder ``path`` is one of the files of (a run file's name beside a config.json),
+    else None: that file is its run's command's to write, and nothing else's."""
+    path = Path(path)
+    parent = path.absolute().parent
+    return parent if path.name in RUN_FILES and (parent / "config.json").is_file() else None
+
+
+def derived_output(run: Path, out: Path | None, flag: str = "--out") -> Path:
+    """The folder where an eval command writes what it finds about ``run``: ``out``, by default
+    the run's own. Another run's folder is refused (UsageError): its figures and tables would be
+    taken for that run's."""
+    if out is None or Path(out).resolve() == Path(run).resolve():
+        return writable_dir(Path(run), flag)
+    if (Path(out) / "config.json").is_file():
+        raise UsageError(
+            f"{flag} {out} is the folder of another run (it holds config.json): what is found about {run} "
+            f"would be taken for that run's; give another {flag}"
+        )
+    return writable_dir(Path(out), flag)
+
+
 def _entries(folder: Path, names=RUN_FILES) -> list[str]:
     """Those of ``names`` present in ``folder`` (a dangling link counts)."""
     return [name for name in names if os.path.lexists(folder / name)]
@@ -171,11 +196,16 @@ class RunFolder:
     the old run back (``restored`` then says so), and propagates. ``resume``: the folder's run is
     continued, nothing is moved. ``note``: what ``recover`` said on opening, or None."""
 
-    def __init__(self, out: Path, *, overwrite: bool = False, resume: bool = False, flag: str = "--out"):
+    def __init__(
+        self, out: Path, *, overwrite: bool = False, resume: bool = False, resumable: bool = False,
+        flag: str = "--out",
+    ):  # fmt: skip
+        """``resumable``: the command takes ``--resume`` (a training), which a refusal then offers."""
         self.out, self.overwrite, self.resume, self.flag = Path(out), overwrite, resume, flag
+        self.resumable = resumable
         self.aside = False  # the old run's files lie in OUT/.old-run
         self.stood = False  # the new run stands (``stand``): a failure from here on keeps it
-        self.created = False  # the folder did not exist before this command
+        self.created = None  # the outermost folder this command created (None: OUT existed)
         self.restored = False
         self.note = None
 
@@ -184,6 +214,12 @@ class RunFolder:
         undoing what an overwrite killed halfway left there; a command with long work before it
         writes calls this first, so that the refusal comes before the work."""
         out = self.out
+        owner = run_owning(out)
+        if owner is not None:
+            raise UsageError(
+                f"{self.flag} {out} is the {out.name} of the run in {owner}, which that run's command "
+                f"writes; give another {self.flag}"
+            )
         if out.is_dir() and self.note is None:
             self.note = recover(out)
             if self.note:
@@ -202,7 +238,8 @@ class RunFolder:
     def __enter__(self) -> RunFolder:
         out = self.out
         self.check()
-        self.created = not os.path.lexists(out)
+        missing = [folder for folder in (out, *out.parents) if not os.path.lexists(folder)]
+        self.created = missing[-1] if missing else None
         writable_dir(out, self.flag)
         old = _entries(out) if self.overwrite else []
         if old:
@@ -222,7 +259,7 @@ class RunFolder:
         return self
 
     def _resumable(self) -> bool:
-        return self.flag == "--out" and (self.out / "checkpoint.pt").is_file()
+        return self.resumable and (self.out / "checkpoint.pt").is_file()
 
     def stand(self) -> None:
         """The new run stands: delete the old one (a failure to delete is reported, not raised)."""
@@ -252,8 +289,13 @@ class RunFolder:
                 _move_all(out / RESTORING, out, _held(out / RESTORING))
                 _drop(out / RESTORING)
                 self.aside, self.restored = False, True
-            elif self.created and out.is_dir() and not os.listdir(out):
-                out.rmdir()
+            elif self.created is not None:  # and the folders it made, while nothing else is in them
+                for folder in (out, *out.parents):
+                    if not (_real_dir(folder) and not os.listdir(folder)):
+                        break
+                    folder.rmdir()
+                    if folder == self.created:
+                        break
         return False
 
 

@@ -194,7 +194,7 @@ class StopSignal:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would mix into stdout
-    folder = RunFolder(args.out, overwrite=args.overwrite, resume=args.resume)
+    folder = RunFolder(args.out, overwrite=args.overwrite, resume=args.resume, resumable=True)
     stopped = StopSignal()
     try:
         config = resolve_config(args)

@@ -28,7 +28,7 @@ import numpy as np
 from agents.run_folder import RunError, load_run
 from eval.robustness import wilson
 from vecsim.identification.methods import METHODS, build_method
-from vecsim.inputs.cli import UsageError, bounded_int, input_dir, number_list, seed_int
+from vecsim.inputs.cli import UsageError, bounded_int, input_dir, interrupted, number_list, seed_int
 from vecsim.inputs.scenario import candidate_stages
 from vecsim.physics.noise import scale_noise
 from vecsim.physics.simulate import simulate
@@ -39,9 +39,11 @@ COLUMNS = ["sequence", "method", "vary", "noise", "responses", "correct", "accur
 
 
 def compare(
-    folder: Path, noise: list[float], series: int, methods: list[str], seed: int, vary: str = "both"
-) -> list[dict]:
-    """The rows (``COLUMNS``) of one folder, with the noise ``vary`` names multiplied."""
+    folder: Path, noise: list[float], series: int, methods: list[str], seed: int, vary: str = "both",
+    label: str | None = None,
+) -> list[dict]:  # fmt: skip
+    """The rows (``COLUMNS``) of one folder, with the noise ``vary`` names multiplied; ``label``
+    names its sequence in the rows (default: the folder's name)."""
     run = load_run(folder)
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
@@ -69,7 +71,7 @@ def compare(
     for (method, k), (correct, total, unknown) in counts.items():
         low, high = wilson(correct, total)
         rows.append({
-            "sequence": folder.name, "method": method, "vary": vary, "noise": k, "responses": total,
+            "sequence": label or folder.name, "method": method, "vary": vary, "noise": k, "responses": total,
             "correct": correct,
             "accuracy": correct / total, "ci_low": low, "ci_high": high, "unknown": unknown / total,
             "slots": len(sequence),
@@ -117,14 +119,22 @@ def main(argv=None) -> int:
             raise UsageError(f"--methods: {args.methods!r} names a method twice (it would be counted twice)")
         if 1.0 not in args.noise:
             raise UsageError("--noise must include 1 (the sequence's usage is measured there)")
+        resolved = [folder.resolve() for folder in args.runs]
+        twice = [args.runs[k] for k, folder in enumerate(resolved) if folder in resolved[:k]]
+        if twice:
+            raise UsageError(f"--runs: {twice[0]} is given twice (its rows would be counted twice)")
+        names = [folder.name for folder in args.runs]  # rows by the name, by the path where two share one
+        labels = [name if names.count(name) == 1 else str(folder) for name, folder in zip(names, args.runs)]
         rows = [
             row
-            for folder in args.runs
-            for row in compare(folder, args.noise, args.series, methods, args.seed, args.vary)
+            for folder, label in zip(args.runs, labels)
+            for row in compare(folder, args.noise, args.series, methods, args.seed, args.vary, label)
         ]
     except (RunError, UsageError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted(None)
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

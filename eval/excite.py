@@ -25,6 +25,7 @@ from vecsim.inputs.cli import (
     UsageError,
     bounded_int,
     input_file,
+    interrupted,
     output_dir,
     positive_float,
     positive_int,
@@ -101,6 +102,8 @@ def main(argv=None) -> int:
     except (ManifestError, ScenarioError, SequenceError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted(args.out)
     slots = f"{len(sequence)} slot{'s' * (len(sequence) != 1)}"
     on_time = nominal_on_time(manifest, sequence)
     print(f"{args.kind}: {slots}, thruster on-time {on_time:.1f} s commanded -> {args.out}")

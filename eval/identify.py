@@ -64,16 +64,16 @@ from vecsim.inputs.scenario import load_scenario
 from vecsim.inputs.sequence import SequenceError, parse_sequence
 
 
-def check_recorded_by(path: Path, run: TrainedRun | None, classifier: BarycenterClassifier) -> None:
+def recorded_elsewhere(path: Path, run: TrainedRun | None, classifier: BarycenterClassifier) -> str | None:
     """An npz of ``vecsim.physics.simulate`` names the manifest it was simulated with (its
-    content digest): say so where it is not the run's, or the classifier's calibration's (an
-    off-nominal spacecraft simulated on purpose, or the recording of another one). A CSV carries
-    no such name."""
+    content digest): a note where it is not the run's, or the classifier's calibration's (an
+    off-nominal spacecraft simulated on purpose, or the recording of another one), else None. A
+    CSV carries no such name."""
     if path.suffix.lower() != ".npz":
-        return
+        return None
     with np.load(path, allow_pickle=False) as data:  # read_telemetry has read it already
         if "manifest_digest" not in data.files:
-            return
+            return None
         name = str(data["manifest"]) if "manifest" in data.files else "?"
         digest = str(data["manifest_digest"])
     if run is not None:
@@ -82,11 +82,11 @@ def check_recorded_by(path: Path, run: TrainedRun | None, classifier: Barycenter
         expected = classifier.calibration.get("manifest_digest")
         whose = f"{classifier.calibration.get('manifest', '?')}, the classifier's"
     if expected and digest != expected:
-        print(
-            f"note: {path}: simulated with the manifest {name} (content {digest}), not with {whose} "
-            f"({expected}): a spacecraft other than the one the classifier knows",
-            file=sys.stderr,
+        return (
+            f"{path}: simulated with the manifest {name} (content {digest}), not with {whose} "
+            f"({expected}): a spacecraft other than the one the classifier knows"
         )
+    return None
 
 
 def recording_manifest(run: TrainedRun | None, classifier: BarycenterClassifier):
@@ -304,7 +304,9 @@ def main(argv=None) -> int:
         run = load_run(args.run) if args.run is not None else None  # its files must belong together
         classifier = run.classifier if run is not None else BarycenterClassifier.load(args.classifier)
         t, rates = read_telemetry(args.telemetry)
-        check_recorded_by(args.telemetry, run, classifier)
+        note = recorded_elsewhere(args.telemetry, run, classifier)
+        if note is not None:  # said, and in --json beside every answer, so that a script sees it too
+            print(f"note: {note}", file=sys.stderr)
         manifest = recording_manifest(run, classifier)
         if manifest is not None:
             bound = reachable_rate(manifest, float(t[-1] - t[0]))
@@ -318,6 +320,8 @@ def main(argv=None) -> int:
                     f"{args.telemetry}: series {k}: the {args.method} distances are not finite "
                     f"({r['distances']}): no configuration can be named"
                 )
+            if note is not None:
+                r["note"] = note
     except (
         TelemetryError,
         ClassifierError,

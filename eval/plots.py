@@ -27,10 +27,10 @@ import numpy as np
 
 from agents.figures import SIZE, plot_actuators, plot_reward, pyplot
 from agents.metrics import read_metrics
-from agents.run_folder import RunError, load_run
+from agents.run_folder import RunError, derived_output, load_run
 from vecsim.episodes.calibration import sequence_responses
 from vecsim.inputs.action import AXES, ActionLayout
-from vecsim.inputs.cli import UsageError, input_dir, output_dir, positive_int, seed_int, writable_dir
+from vecsim.inputs.cli import UsageError, input_dir, output_dir, positive_int, seed_int
 from vecsim.inputs.files import replacing
 
 
@@ -74,9 +74,9 @@ def main(argv=None) -> int:
         )
     try:
         run = load_run(args.run)
+        out = derived_output(args.run, args.out)
         rows = read_metrics(args.run / "metrics.csv")  # [] when there is none; load_run checked it
         series, _ = sequence_responses(run.manifest, run.scenario, run.sequence, args.realisations, args.seed)
-        out = writable_dir(args.out or args.run, "--out")
         clf = run.classifier
         name = f"{args.run.resolve().name} ({run.scenario.name}, {run.manifest.name})"
         paths = {

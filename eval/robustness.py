@@ -26,9 +26,9 @@ from scipy.stats import binomtest
 from tqdm import tqdm
 
 from agents.figures import pyplot
-from agents.run_folder import RunError, TrainedRun, load_run
+from agents.run_folder import RunError, TrainedRun, derived_output, load_run
 from vecsim.episodes.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
-from vecsim.inputs.cli import UsageError, bounded_int, input_dir, number_list, output_dir, writable_dir
+from vecsim.inputs.cli import UsageError, bounded_int, input_dir, interrupted, number_list, output_dir
 from vecsim.inputs.files import replacing
 from vecsim.inputs.limits import NOISE_MULTIPLIER_RANGE
 from vecsim.physics.noise import scale_noise
@@ -118,8 +118,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         run = load_run(args.run)
+        out = derived_output(args.run, args.out)  # before the sweep: a refusal comes first
         rows = sweep(run, args.multipliers, args.seeds)
-        out = writable_dir(args.out or args.run, "--out")
         with replacing(out / "robustness.csv") as tmp, open(tmp, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=COLUMNS)
             writer.writeheader()
@@ -128,6 +128,8 @@ def main(argv=None) -> int:
     except (RunError, UsageError, OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted(None)
     for r in rows:
         print(f"{r['kind']:<9} x{r['multiplier']:<4g} accuracy {r['accuracy']:.3f} "
               f"[{r['ci_low']:.3f}, {r['ci_high']:.3f}] over {r['responses']} responses")  # fmt: skip

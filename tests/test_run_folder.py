@@ -55,8 +55,10 @@ def old_run(run_dir, elsewhere):
 def test_a_folder_that_holds_files_needs_overwrite(old_run):
     before = checksum(old_run)
     with pytest.raises(UsageError, match="already holds .*give --resume to continue that run, --overwrite"):
-        with RunFolder(old_run):
+        with RunFolder(old_run, resumable=True):
             pytest.fail("never entered")
+    with pytest.raises(UsageError, match="already holds .*: give --overwrite to replace it"):
+        RunFolder(old_run).check()  # a command without --resume does not offer it
     assert checksum(old_run) == before
 
 
@@ -316,3 +318,52 @@ def test_a_relative_manifest_is_recorded_absolute_and_reads_from_anywhere(tmp_pa
     monkeypatch.chdir(tmp_path.parent)
     assert RunConfig.from_dict(config.to_dict()) == config
     assert load_manifest(config.manifest).name == load_manifest("deployer").name
+
+
+def test_a_part_of_a_run_is_not_a_run_folder(run_dir):
+    """``--out RUN/best --overwrite`` would replace the run's best networks with a whole run."""
+    (run_dir / "best").mkdir()
+    (run_dir / "best" / "checkpoint.pt").write_bytes(b"the best update's networks")
+    before = checksum(run_dir)
+    with pytest.raises(UsageError, match=r"is the best of the run in .*, which that run's command writes"):
+        with RunFolder(run_dir / "best", overwrite=True):
+            pytest.fail("never entered")
+    assert checksum(run_dir) == before
+
+
+def test_an_overwrite_takes_the_eval_outputs_of_the_old_run_too(run_dir):
+    """robustness.csv and the response figures are about the old run: they go with it."""
+    for name in ("robustness.csv", "responses.png", "barycenters.png"):
+        (run_dir / name).write_text("about the old run")
+    with RunFolder(run_dir, overwrite=True):
+        (run_dir / "config.json").write_text("the new run's")
+    assert sorted(os.listdir(run_dir)) == ["config.json"]
+
+
+def test_eval_outputs_go_to_the_run_or_a_folder_of_no_other_run(run_dir, tmp_path):
+    from agents.run_folder import derived_output
+
+    assert derived_output(run_dir, None) == run_dir
+    assert derived_output(run_dir, tmp_path / "figures") == tmp_path / "figures"
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "config.json").write_text("{}")
+    with pytest.raises(UsageError, match="is the folder of another run"):
+        derived_output(run_dir, other)
+
+
+def test_a_failing_new_run_removes_the_folders_it_made(tmp_path):
+    with pytest.raises(RuntimeError), RunFolder(tmp_path / "a" / "b" / "c"):
+        (tmp_path / "a" / "b" / "c" / "config.json").write_text("the new run's")
+        raise RuntimeError("the first update failed")
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_config_count_edited_by_hand_is_refused_by_name():
+    from agents.config import RunConfig, make_run_config
+
+    data = make_run_config().to_dict()
+    with pytest.raises(ValueError, match=r"total_frames must be an integer in 1\.\.10,000,000,000, got inf"):
+        RunConfig.from_dict({**data, "total_frames": float("inf")})
+    with pytest.raises(ValueError, match="num_envs must be an integer in 1..1,000,000, got True"):
+        RunConfig.from_dict({**data, "num_envs": True})

@@ -120,3 +120,23 @@ def test_simulate_help_and_bad_omega0(capsys):
     with pytest.raises(SystemExit):
         main(STAGE0 + ["--out", "x.npz", "--omega0", "1,2"])
     assert "--omega0 must be 3 finite numbers" in capsys.readouterr().err
+
+
+def test_file_names_up_to_the_system_limit_are_written_and_longer_ones_refused(tmp_path, capsys):
+    """A 250-byte name is legal, so its temporary file must be too; a 300-byte one is refused by
+    the flag before any work, not by a traceback from the system."""
+    long = tmp_path / ("x" * 250 + ".npz")
+    assert main(STAGE0 + ["--realisations", "1", "--out", str(long)]) == 0
+    assert long.is_file() and sorted(p.name for p in tmp_path.iterdir()) == [long.name]
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(STAGE0 + ["--out", str(tmp_path / ("x" * 300 + ".npz"))])
+    assert "a file name of 304 bytes; at most 255" in capsys.readouterr().err
+
+
+def test_flags_read_ascii_digits_only(capsys):
+    """int() reads other scripts' digits (Arabic-Indic, full-width): a flag means 0-9."""
+    for digits in ("\u0661\u0660", "\uff14"):
+        with pytest.raises(SystemExit):
+            main(STAGE0 + ["--out", "x.npz", "--realisations", digits])
+        assert "must be an integer" in capsys.readouterr().err

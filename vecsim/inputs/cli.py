@@ -19,7 +19,7 @@ from pathlib import Path
 from vecsim.inputs.files import DECIMAL
 from vecsim.inputs.limits import MAX_MAGNITUDE, MAX_SEED
 
-INTEGER = re.compile(r"\s*[+-]?\d+\s*")
+INTEGER = re.compile(r"\s*[+-]?\d+\s*", re.ASCII)  # 0-9 only: int() also reads other scripts' digits
 NON_FINITE = ("nan", "inf", "infinity")  # read, so that the range checks can name them
 
 
@@ -192,6 +192,29 @@ def _parent_problem(path: Path) -> str | None:
     return None
 
 
+NAME_MAX = 255  # bytes of one file name on Linux, macOS and Windows file systems
+
+
+def _path_type(parse):
+    """An argparse type over paths whose checks may meet a refusal of the system (a name too
+    long, a folder that cannot be searched): that is an argument error naming the path."""
+
+    def checked(text: str) -> Path:
+        too_long = [part for part in Path(text).parts if len(os.fsencode(part)) > NAME_MAX]
+        if too_long:
+            raise argparse.ArgumentTypeError(
+                f"{text}: a file name of {len(os.fsencode(too_long[0]))} bytes; at most {NAME_MAX}"
+            )
+        try:
+            return parse(text)
+        except OSError as err:
+            raise argparse.ArgumentTypeError(f"{text}: {err.strerror}") from None
+
+    checked.__doc__ = parse.__doc__
+    return checked
+
+
+@_path_type
 def input_file(text: str) -> Path:
     """An existing file (not a folder)."""
     path = Path(text)
@@ -202,6 +225,7 @@ def input_file(text: str) -> Path:
     return path
 
 
+@_path_type
 def input_dir(text: str) -> Path:
     """An existing folder (a training run's)."""
     path = Path(text)
@@ -215,6 +239,7 @@ def input_dir(text: str) -> Path:
 def output_file(*suffixes: str):
     """A file to write, ending in one of ``suffixes``: not a folder, with no file among its parents."""
 
+    @_path_type
     def parse(text: str) -> Path:
         path = Path(printable_path(text))
         if suffixes and path.suffix.lower() not in suffixes:
@@ -229,6 +254,7 @@ def output_file(*suffixes: str):
     return parse
 
 
+@_path_type
 def output_dir(text: str) -> Path:
     """A folder to write into: absent (it is created) or a folder, with no file among its parents."""
     path = Path(printable_path(text))
@@ -238,6 +264,14 @@ def output_dir(text: str) -> Path:
     if problem:
         raise argparse.ArgumentTypeError(f"{text}: {problem}")
     return path
+
+
+def interrupted(out: Path | None = None) -> int:
+    """What a command says on Ctrl-C, instead of a traceback: that ``out`` (what it writes) is
+    as it was; the exit status a shell gives a command ended by SIGINT."""
+    where = f"{out} is as it was" if out is not None else "nothing was written"
+    print(f"interrupted: {where}", file=sys.stderr)
+    return 130
 
 
 def replaceable(path: Path, overwrite: bool, flag: str) -> None:

@@ -33,6 +33,9 @@ def replacing(path: str | Path):
     written through (into another run's folder)."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    if len(os.fsencode(tmp.name)) > 255:  # a legal long name: the temporary one by its digest
+        digest = hashlib.sha256(os.fsencode(path.name)).hexdigest()[:16]
+        tmp = path.with_name(f".{digest}.partial{path.suffix}")
     try:
         yield tmp
         os.replace(tmp, path)
@@ -109,7 +112,7 @@ def read_json(path: str | Path, kind: str, error: type[Exception]):
         raise error(f"{path}: not valid JSON: {str(err)[:120]}") from None
 
 
-DECIMAL = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*")  # what a CSV number may be
+DECIMAL = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*", re.ASCII)  # what a CSV number may be
 
 
 def read_csv_columns(path: str | Path, kind: str, error: type[Exception]) -> dict:

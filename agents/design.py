@@ -250,6 +250,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         return interrupted(args.out)
     slots = f"{summary['slots']} slot{'s' * (summary['slots'] != 1)}"
+    observe = summary["slots"] - summary["best_slots_designed"]
+    if observe > 0:  # the response of the designed slots goes on after them, and is watched
+        slots += f" ({summary['best_slots_designed']} designed, then {observe} without actuation, to observe)"
     print(f"designed {summary['candidates']} sequences in {summary['wall_s']:.0f} s -> {args.out}")
     print(
         f"best: {slots}, return {summary['best_eval_return']:.3f} on the scoring environments, "

@@ -145,6 +145,24 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
     assert json.loads((tmp_path / "b" / "best_sequence.json").read_text())[0]["duration"] == 5.0
 
 
+def test_a_run_moved_to_another_checkout_resumes_to_the_same_next_update(tmp_path, capsys):
+    """What results/ relies on: a run's folder, committed after update 1 and checked out
+    elsewhere, continues with --resume to the update the uninterrupted run made."""
+    import shutil
+
+    def flags(out, frames):  # 8 frames an update
+        return [*training_flags(out, total_frames=frames, n_epochs=2, eval_envs=2), "--no-progress"]
+
+    assert main(flags(tmp_path / "whole", 16)) == 0
+    assert main(flags(tmp_path / "here" / "results" / "run", 8)) == 0
+    shutil.move(tmp_path / "here", tmp_path / "clone")  # the folder's old path no longer exists
+    assert main([*flags(tmp_path / "clone" / "results" / "run", 16), "--resume"]) == 0
+    capsys.readouterr()
+    whole = (tmp_path / "whole" / "metrics.csv").read_text()
+    resumed = (tmp_path / "clone" / "results" / "run" / "metrics.csv").read_text()
+    assert len(whole.splitlines()) == 3 and resumed == whole  # the header and two updates
+
+
 @pytest.mark.slow
 def test_finished_run_extended_equals_longer_run(tmp_path):
     """A finished run resumed with a larger --total-frames goes on as a run given that many from

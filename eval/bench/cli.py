@@ -33,6 +33,7 @@ from vecsim.inputs.cli import (
     positive_int,
     seed_int,
 )
+from vecsim.inputs.limits import MAX_THREADS
 from vecsim.inputs.manifest import ManifestError
 from vecsim.inputs.scenario import MODES, ScenarioError
 
@@ -73,7 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--seconds", type=bounded_float(3600.0), default=5.0, help="simulated seconds per run (default 5)"
     )
     p.add_argument("--repeats", type=positive_int, default=3, help="runs per measurement; the best is kept")
-    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument(
+        "--threads", type=bounded_int(MAX_THREADS), default=2,
+        help=f"torch.set_num_threads, 1..{MAX_THREADS:,} (default 2)",
+    )  # fmt: skip
     p.add_argument("--device", type=device, default="cpu", help="torch device (default cpu)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("update", help="wall time of a Table 1 update on each manifest")
@@ -103,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the runs")
     p.add_argument(
-        "--threads", type=positive_int, default=1,
+        "--threads", type=bounded_int(MAX_THREADS), default=1,
         help="torch threads of each process (agents.train --threads; default 1)",
     )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -115,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--design-args", default="", help="flags of agents.design, quoted as one (default: its defaults)"
     )
     p.add_argument(
-        "--threads", type=positive_int, default=1,
+        "--threads", type=bounded_int(MAX_THREADS), default=1,
         help="torch threads of the design and of the update (agents.train --threads; default 1)",
     )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -128,7 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scenario", default="speed", help="scenario name or file (default speed)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of both runs")
-    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument(
+        "--threads", type=bounded_int(MAX_THREADS), default=2,
+        help=f"torch.set_num_threads, 1..{MAX_THREADS:,} (default 2)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p = sub.add_parser("env", help="environment steps per second against the reference environment")
     p.add_argument(
@@ -146,7 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="clusterer modes, comma-separated (default exact,incremental)",
     )
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the actions and the environments")
-    p.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument(
+        "--threads", type=bounded_int(MAX_THREADS), default=2,
+        help=f"torch.set_num_threads, 1..{MAX_THREADS:,} (default 2)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
 

@@ -40,8 +40,8 @@ from tslearn.metrics import soft_dtw_alignment
 
 from eval.bench.workloads import simulated_responses
 from vecsim.episodes.labellers import IncrementalClusterer
-from vecsim.inputs.cli import bounded_float, positive_int, seed_int
-from vecsim.inputs.limits import MAX_GAMMA, MIN_GAMMA
+from vecsim.inputs.cli import bounded_float, bounded_int, positive_int, seed_int
+from vecsim.inputs.limits import MAX_GAMMA, MAX_THREADS, MIN_GAMMA
 from vecsim.inputs.scenario import Classifier
 from vecsim.softdtw import metric as softdtw
 from vecsim.softdtw.barycenter import barycenter_objective, softdtw_barycenter
@@ -314,7 +314,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--repeats", type=positive_int, default=2,
         help="k-means runs per side, taken in turns; the best time of each is kept (default 2)",
     )  # fmt: skip
-    parser.add_argument("--threads", type=positive_int, default=2, help="torch.set_num_threads (default 2)")
+    parser.add_argument(
+        "--threads", type=bounded_int(MAX_THREADS), default=2,
+        help=f"torch.set_num_threads, 1..{MAX_THREADS:,} (default 2)",
+    )  # fmt: skip
     parser.add_argument("--no-kernels", action="store_true", help="skip the cells-per-second measurement")
     parser.add_argument("--no-episode", action="store_true", help="skip the whole-episode clustering row")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -330,6 +333,10 @@ def main(argv=None) -> int:
         return 2
     if unknown:
         print(f"error: unknown case(s) {unknown}; cases are {', '.join(CASES)}", file=sys.stderr)
+        return 2
+    if len(set(cases)) < len(cases):
+        print(f"error: --cases {args.cases!r} names a case twice (it would be run and reported twice)",
+              file=sys.stderr)  # fmt: skip
         return 2
     torch.set_num_threads(args.threads)
     result = {

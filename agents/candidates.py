@@ -32,7 +32,11 @@ def policy_actions(actor_net, core: DeployerCore) -> torch.Tensor:
 
 
 def score_sequences(
-    core: DeployerCore, sequences: np.ndarray, evals: int, beat: float | None = None
+    core: DeployerCore,
+    sequences: np.ndarray,
+    evals: int,
+    beat: float | None = None,
+    keep_returns: bool = False,
 ) -> tuple[np.ndarray, list[dict], int]:
     """Mean episode return (P,) of sequences (P, S, A) over ``evals`` environments each; per
     sequence the standard deviation of the return over its environments (0 for one), the mean
@@ -41,7 +45,8 @@ def score_sequences(
 
     ``beat``: stop as soon as no sequence can still end above that mean return (a live episode
     earns at most ``best_slot_reward`` in each of the 1 to all remaining slots it takes); the
-    returns are then -inf and the details NaN."""
+    returns are then -inf and the details NaN. ``keep_returns``: the details hold each environment's
+    return too (``returns``, (evals,)), for paired comparisons on the same environments."""
     n = len(sequences)
     if core.num_envs != n * evals:
         raise ValueError(f"core has {core.num_envs} environments, {n} x {evals} needed")
@@ -75,6 +80,9 @@ def score_sequences(
         {"return_sd": d, "f1": a, "thruster_on_time_s": b, "wheel_energy_j": c}
         for d, a, b, c in zip(spread, per(f1), per(on_time), per(energy))
     ]
+    if keep_returns:
+        for detail, own in zip(details, returns.reshape(n, evals)):
+            detail["returns"] = own.copy()
     return per(returns), details, steps
 
 

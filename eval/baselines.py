@@ -29,6 +29,12 @@ score of its best (searches only; the best of many noisy scores, which flatters 
 return on the scoring environments with its 95% interval (1.96 standard errors), the F1 at the end
 of the episode, the slots the episodes took, thruster on-time (s at full output) and wheel
 electrical energy (J) per spacecraft as simulated, and the environment steps the search used.
+
+``--paired``: every method against the first ``--run`` on those same environments (common random
+numbers): the mean of the per-environment differences in return (the method's less the run's) with
+its 95% interval (Student's t) and the two-sided p-value of the paired t-test, and the p-value of
+the exact sign test on the environments where the two differ. A difference whose interval holds 0
+is not shown, however the means compare.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from agents.candidates import score_sequences
 from agents.run_folder import RunError, load_run
@@ -114,10 +121,12 @@ def run_baselines(args, manifest, scenario, runs: dict | None = None) -> list[di
     scoring = DeployerCore(manifest, scenario, args.score_envs, seed=args.seed + 7)
     every = {m: (own, seq, used) for m, (own, seq, used) in searched.items()}
     every.update({m: (None, seq, 0) for m, seq in fixed.items()})
+    per_env = {}
     for method, (own, sequence, used) in every.items():
         scoring.seed(args.seed + 7)  # every sequence meets the same noise
-        ret, det, steps = score_sequences(scoring, sequence[None], args.score_envs)
+        ret, det, steps = score_sequences(scoring, sequence[None], args.score_envs, keep_returns=True)
         detail = det[0]
+        per_env[method] = detail["returns"]
         rows.append({
             "method": method, "search_return": None if own is None else float(own), "return": float(ret[0]),
             "return_ci95": 1.96 * float(detail["return_sd"]) / np.sqrt(args.score_envs),
@@ -125,19 +134,42 @@ def run_baselines(args, manifest, scenario, runs: dict | None = None) -> list[di
             "wheel_energy_j": float(detail["wheel_energy_j"]), "slots": steps / args.score_envs,
             "search_steps": int(used),
         })  # fmt: skip
+    if getattr(args, "paired", False):
+        reference = f"run {next(iter(runs))}"
+        for row in rows:
+            row.update(paired(per_env[row["method"]], per_env[reference]))
     return rows
+
+
+def paired(returns: np.ndarray, reference: np.ndarray) -> dict:
+    """The paired comparison of per-environment returns (E,) with the reference's (E,) on the
+    same environments (module docstring)."""
+    diff = returns - reference
+    n, mean = len(diff), float(diff.mean())
+    if n < 2 or not diff.any():
+        return {"diff": mean, "diff_ci95": 0.0, "p_ttest": 1.0, "p_sign": 1.0}
+    half = float(stats.t.ppf(0.975, n - 1) * diff.std(ddof=1) / np.sqrt(n))
+    p_ttest = float(stats.ttest_rel(returns, reference).pvalue) if diff.std() > 0 else 0.0
+    differ = diff[diff != 0]
+    p_sign = float(stats.binomtest(int((differ > 0).sum()), len(differ)).pvalue)
+    return {"diff": mean, "diff_ci95": half, "p_ttest": p_ttest, "p_sign": p_sign}
 
 
 def print_table(rows: list[dict]) -> None:
     width = max(20, *(len(r["method"]) for r in rows))  # run names can be long
     print(f"{'method':<{width}} {'search':>8} {'return':>16} {'F1':>6} {'slots':>6} {'thruster s':>11} "
-          f"{'wheel J':>8} {'steps':>6}")  # fmt: skip
+          f"{'wheel J':>8} {'steps':>6}", end="")  # fmt: skip
+    print(f" {'minus the first run':>19} {'p t-test':>8} {'p sign':>8}" if "diff" in rows[0] else "")
     for r in rows:
         own = "" if r["search_return"] is None else f"{r['search_return']:.3f}"
         score = f"{r['return']:.3f} +- {r['return_ci95']:.3f}"
         cost = f"{r['thruster_on_time_s']:>11.1f} {r['wheel_energy_j']:>8.0f}"
         print(f"{r['method']:<{width}} {own:>8} {score:>16} {r['f1']:>6.3f} {r['slots']:>6.2f} ", end="")
-        print(f"{cost} {r['search_steps']:>6}")
+        print(f"{cost} {r['search_steps']:>6}", end="")
+        if "diff" in r:
+            diff = f"{r['diff']:+.3f} +- {r['diff_ci95']:.3f}"
+            print(f" {diff:>19} {r['p_ttest']:>8.2g} {r['p_sign']:>8.2g}", end="")
+        print()
 
 
 def main(argv=None) -> int:
@@ -173,8 +205,15 @@ def main(argv=None) -> int:
         help="thruster on-time of the standard excitations, s at full output over all thrusters (default 20)",
     )  # fmt: skip
     parser.add_argument("--seed", type=seed_int, default=0, help="seed of the searches and the environments")
+    parser.add_argument(
+        "--paired", action="store_true",
+        help="also every method against the first --run on the same environments: the mean difference "
+        "in return with its 95%% interval, and the p-values of the paired t-test and the sign test",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     args = parser.parse_args(argv)
+    if args.paired and not args.run:
+        parser.error("--paired compares with the first --run: give one")
     try:
         manifest = None if args.manifest is None else load_manifest(args.manifest)
         scenario = None if args.scenario is None else load_scenario(args.scenario)

@@ -3,6 +3,9 @@
 import json
 import shutil
 
+import numpy as np
+import pytest
+
 from eval.baselines import main
 from vecsim.inputs.scenario import load_scenario
 
@@ -78,3 +81,20 @@ def test_runs_of_another_scenario_are_refused_by_name(run_dir, tmp_path, capsys)
     (other / "config.json").write_text(json.dumps(config))
     assert main(["--run", str(run_dir), "--run", str(other)]) == 2
     assert f"the runs {run_dir} and {other} differ in scenario" in capsys.readouterr().err
+
+
+def test_paired_comparison_on_the_same_environments():
+    """Differences per environment: a method better on every environment is shown so by both
+    tests; one equal to the reference has a zero difference and p = 1."""
+    from scipy import stats
+
+    from eval.baselines import paired
+
+    reference = np.array([-1.0, -2.0, -1.5, -3.0, -0.5, -2.5, -1.0, -2.0])
+    better = reference + np.array([0.2, 0.1, 0.3, 0.2, 0.1, 0.4, 0.2, 0.3])
+    result = paired(better, reference)
+    assert result["diff"] == pytest.approx(0.225)
+    assert result["p_ttest"] == pytest.approx(stats.ttest_rel(better, reference).pvalue)
+    assert result["p_sign"] == pytest.approx(2 / 2**8)  # all 8 of 8 above: two-sided exact
+    assert result["diff"] - result["diff_ci95"] > 0
+    assert paired(reference, reference) == {"diff": 0.0, "diff_ci95": 0.0, "p_ttest": 1.0, "p_sign": 1.0}

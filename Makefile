@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 TORCH_PIN := torch==2.13.0+cpu
 TORCH_CPU_INDEX := https://download.pytorch.org/whl/cpu
 
-.PHONY: train test lint bench figures clean-venv
+.PHONY: train test lint bench figures results clean-venv
 
 $(VENV)/.installed: pyproject.toml setup.py vecsim/softdtw/_kernel.c vecsim/softdtw/_kernel.h
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -40,22 +40,30 @@ lint: $(VENV)/.installed
 bench: $(VENV)/.installed
 	$(PY) -m eval.bench sim
 
-# Every figure of docs/ from its named run: runs/default (make train), runs/speed-50 and
-# runs/fuel-50 (the 50-update runs of docs/RESULTS.md, about 6 minutes each here). A run that is
-# missing is trained first; one that exists is only plotted.
+# Every figure of docs/ from the committed runs in results/, without training: plots of their
+# sequences and classifiers, and the robustness sweep of results/default.
 FIGURES := docs/figures
-runs/default/summary.json: | $(VENV)/.installed
-	$(MAKE) train
-runs/%-50/summary.json: | $(VENV)/.installed
-	$(PY) -m agents.train --num-envs 16 --scenario $* --n-steps 20 --total-frames 16000 --seed 0 \
-		--eval-envs 8 --eval-draws 0 --out runs/$*-50 --overwrite --no-progress
-
-figures: runs/default/summary.json runs/speed-50/summary.json runs/fuel-50/summary.json
+figures: $(VENV)/.installed
 	rm -f $(FIGURES)/*.png $(FIGURES)/robustness.csv
-	$(PY) -m eval.plots --run runs/default --out $(FIGURES) --prefix default_
-	$(PY) -m eval.plots --run runs/speed-50 --out $(FIGURES) --prefix speed-50_
-	$(PY) -m eval.plots --run runs/fuel-50 --out $(FIGURES) --prefix fuel-50_
-	$(PY) -m eval.robustness --run runs/default --seeds 3 --out $(FIGURES)
+	$(PY) -m eval.plots --run results/default --out $(FIGURES) --prefix default_
+	$(PY) -m eval.plots --run results/speed-50 --out $(FIGURES) --prefix speed-50_
+	$(PY) -m eval.plots --run results/fuel-50 --out $(FIGURES) --prefix fuel-50_
+	$(PY) -m eval.robustness --run results/default --seeds 3 --out $(FIGURES)
+
+# The runs of results/ again, from scratch (about half an hour on 2 cores; each replaces its
+# folder only once its first checkpoint stands). results/README.md names each run's command.
+results: $(VENV)/.installed
+	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 5120 --n-steps 20 \
+		--eval-envs 16 --seed 0 --no-progress --out results/default --overwrite
+	$(PY) -m eval.robustness --run results/default --seeds 3
+	for s in speed fuel; do $(PY) -m agents.train --num-envs 16 --scenario $$s --n-steps 20 \
+		--total-frames 16000 --eval-envs 8 --eval-draws 0 --seed 0 --no-progress \
+		--out results/$$s-50 --overwrite || exit 1; done
+	$(PY) -m agents.train --num-envs 16 --no-progress --out results/card --overwrite
+	$(PY) -m agents.design --no-progress --out results/design-speed --overwrite
+	$(PY) -m eval.baselines --run results/default --run results/design-speed --paired --json \
+		> results/baselines.json.tmp && mv results/baselines.json.tmp results/baselines.json
+	rm -f results/default/checkpoint.pt results/speed-50/checkpoint.pt results/fuel-50/checkpoint.pt
 
 clean-venv:
 	rm -rf $(VENV)

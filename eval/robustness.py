@@ -11,6 +11,8 @@ accuracy over ``seeds`` x configurations x realisations responses and its 95% Wi
 Writes ``robustness.csv`` (columns ``kind, multiplier, responses, correct, accuracy, ci_low,
 ci_high``), ``robustness_sensor.png`` and ``robustness_actuation.png``. Seed 0 of each multiplier
 reuses the classifier's held-out draws, so at 1x it reproduces the classifier's held-out accuracy.
+Both kinds use the same draws (seeds), so their k-th responses differ only in the noise scaled: at
+each multiplier the exact McNemar test of sensor against actuation noise is printed.
 """
 
 from __future__ import annotations
@@ -42,7 +44,10 @@ def wilson(correct: int, n: int) -> tuple[float, float]:
     return float(interval.low), float(interval.high)
 
 
-def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
+def sweep(run: TrainedRun, multipliers: list[float], seeds: int, outcomes: dict | None = None) -> list[dict]:
+    """The rows (``COLUMNS``) of the sweep; ``outcomes``, where given, receives each (kind,
+    multiplier)'s right or wrong per response (bool array), in the order of the draws, which both
+    kinds share (the same seeds: their k-th responses differ only in the noise scaled)."""
     manifest, scenario, sequence, classifier = run.manifest, run.scenario, run.sequence, run.classifier
     if not {"realisations", "seed"} <= set(classifier.calibration):
         raise RunError(
@@ -56,6 +61,7 @@ def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
         for factor in multipliers:
             noisy = scale_noise(manifest, **{kind: factor})
             correct = total = 0
+            right = []
             for k in range(seeds):
                 bar.update()
                 seed = classifier.calibration["seed"] + HELD_OUT_SEED_OFFSET + 1000 * k
@@ -63,13 +69,25 @@ def sweep(run: TrainedRun, multipliers: list[float], seeds: int) -> list[dict]:
                 flat = series.reshape(-1, *series.shape[2:])
                 truth = torch.arange(series.shape[0]).repeat_interleave(realisations)
                 guess = classifier.predict(flat)
+                right.append((guess == truth).numpy())
                 correct += int((guess == truth).sum())
                 total += len(truth)
+            if outcomes is not None:
+                outcomes[(kind, factor)] = np.concatenate(right)
             low, high = wilson(correct, total)
             rows.append({"kind": kind, "multiplier": factor, "responses": total, "correct": correct,
                          "accuracy": correct / total, "ci_low": low, "ci_high": high})  # fmt: skip
     bar.close()
     return rows
+
+
+def mcnemar(first: np.ndarray, second: np.ndarray) -> tuple[int, int, float]:
+    """Exact McNemar test of two classifications of the same responses (bool (N,) each): the
+    responses only the first gets right, only the second, and the two-sided p-value."""
+    only_first, only_second = int((first & ~second).sum()), int((second & ~first).sum())
+    if only_first + only_second == 0:
+        return 0, 0, 1.0
+    return only_first, only_second, float(binomtest(only_first, only_first + only_second).pvalue)
 
 
 def plot(rows: list[dict], out: Path, name: str) -> None:
@@ -119,7 +137,8 @@ def main(argv=None) -> int:
     try:
         run = load_run(args.run)
         out = derived_output(args.run, args.out)  # before the sweep: a refusal comes first
-        rows = sweep(run, args.multipliers, args.seeds)
+        outcomes = {}
+        rows = sweep(run, args.multipliers, args.seeds, outcomes)
         with replacing(out / "robustness.csv") as tmp, open(tmp, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=COLUMNS)
             writer.writeheader()
@@ -133,6 +152,11 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"{r['kind']:<9} x{r['multiplier']:<4g} accuracy {r['accuracy']:.3f} "
               f"[{r['ci_low']:.3f}, {r['ci_high']:.3f}] over {r['responses']} responses")  # fmt: skip
+    for factor in args.multipliers:  # paired: the same draws, the one noise or the other scaled
+        sensor, actuation = outcomes[("sensor", factor)], outcomes[("actuation", factor)]
+        b, c, p = mcnemar(sensor, actuation)
+        print(f"x{factor:<4g} sensor against actuation, the same {len(sensor)} draws: {b} right only under "
+              f"sensor noise, {c} only under actuation noise; exact McNemar p = {p:.2g}")  # fmt: skip
     print(f"-> {out / 'robustness.csv'}, robustness_sensor.png, robustness_actuation.png")
     return 0
 

@@ -13,7 +13,8 @@ likelihood (``vecsim.identification.likelihood``). The classical methods assume 
 For each: the accuracy of the nearest (most likely) configuration with its 95% Wilson interval, the
 share of responses the method's open set calls "unknown" (chi-square or calibrated threshold), and
 the sequence's slots, thruster on-time (s at full output, all thrusters) and wheel energy (J), the
-means of the 1x responses.
+means of the 1x responses. Every method identifies the same responses, so ``--paired`` compares
+each with the first of ``--methods`` by the exact McNemar test.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.run_folder import RunError, load_run
-from eval.robustness import wilson
+from eval.robustness import mcnemar, wilson
 from vecsim.identification.methods import METHODS, build_method
 from vecsim.inputs.cli import UsageError, bounded_int, input_dir, interrupted, number_list, seed_int
 from vecsim.inputs.scenario import candidate_stages
@@ -40,16 +41,18 @@ COLUMNS = ["sequence", "method", "vary", "noise", "responses", "correct", "accur
 
 def compare(
     folder: Path, noise: list[float], series: int, methods: list[str], seed: int, vary: str = "both",
-    label: str | None = None,
+    label: str | None = None, paired: bool = False,
 ) -> list[dict]:  # fmt: skip
     """The rows (``COLUMNS``) of one folder, with the noise ``vary`` names multiplied; ``label``
-    names its sequence in the rows (default: the folder's name)."""
+    names its sequence in the rows (default: the folder's name). ``paired``: each row also
+    compares its method with the first of ``methods`` on the same responses (exact McNemar)."""
     run = load_run(folder)
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
     candidates = [manifest.configuration(s) for s in stages]
     identifiers = {m: build_method(m, classifier, manifest, sequence, candidates) for m in methods}
     counts = {(m, k): [0, 0, 0] for m in methods for k in noise}
+    right = {(m, k): [] for m in methods for k in noise}  # per response, in one order for every method
     usage = []
     for k in noise:
         noisy = scale_noise(
@@ -63,6 +66,7 @@ def compare(
             for name, method in identifiers.items():
                 results = method.identify(t, rates, out["wheel_speed"])
                 tally = counts[(name, k)]
+                right[(name, k)] += [r["nearest"] == candidates[index].name for r in results]
                 tally[0] += sum(r["nearest"] == candidates[index].name for r in results)
                 tally[1] += len(results)
                 tally[2] += sum(not r["known"] for r in results)
@@ -77,6 +81,11 @@ def compare(
             "slots": len(sequence),
             "thruster_on_time_s": on_time, "wheel_energy_j": energy,
         })  # fmt: skip
+        if paired:
+            this, first = np.array(right[(method, k)]), np.array(right[(methods[0], k)])
+            only_this, only_first, p = mcnemar(this, first)
+            rows[-1].update({"against": methods[0], "only_this": only_this, "only_against": only_first,
+                             "p_mcnemar": p})  # fmt: skip
     return rows
 
 
@@ -104,6 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seed", type=seed_int, default=0, help="seed of the simulated responses (default 0)"
     )
+    parser.add_argument(
+        "--paired", action="store_true",
+        help="also every method against the first of --methods on the same responses: the responses "
+        "only one of the two gets right, and the exact McNemar test's p-value",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     return parser
 
@@ -128,7 +142,9 @@ def main(argv=None) -> int:
         rows = [
             row
             for folder, label in zip(args.runs, labels)
-            for row in compare(folder, args.noise, args.series, methods, args.seed, args.vary, label)
+            for row in compare(
+                folder, args.noise, args.series, methods, args.seed, args.vary, label, args.paired
+            )
         ]
     except (RunError, UsageError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
@@ -139,12 +155,15 @@ def main(argv=None) -> int:
         print(json.dumps(rows, indent=2))
         return 0
     noise = f"{args.vary} noise"
-    print(f"| sequence | method | {noise} | accuracy (95% CI) | unknown | slots | thruster s | wheel J |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    against = f" only it / only {methods[0]} (McNemar p) |" if args.paired else ""
+    head = f"| sequence | method | {noise} | accuracy (95% CI) | unknown | slots | thruster s | wheel J |"
+    print(head + against)
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |" + (" --- |" if args.paired else ""))
     for r in rows:
+        pair = f" {r['only_this']} / {r['only_against']} ({r['p_mcnemar']:.2g}) |" if args.paired else ""
         print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x | {r['accuracy']:.3f} "
               f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['unknown']:.2f} | {r['slots']} | "
-              f"{r['thruster_on_time_s']:.1f} | {r['wheel_energy_j']:.0f} |")  # fmt: skip
+              f"{r['thruster_on_time_s']:.1f} | {r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
     return 0
 
 

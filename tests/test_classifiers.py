@@ -49,6 +49,12 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch
         assert {k: v for k, v in alone[0].items() if k != "vary"} == {
             k: v for k, v in same.items() if k != "vary"
         }
+    assert main(["--runs", str(folder), "--series", "2", "--noise", "1", "--paired", "--json"]) == 0
+    paired = json.loads(capsys.readouterr().out)  # the same responses as the first table's at 1x
+    for row, plain in zip(paired, (r for r in rows if r["noise"] == 1.0)):
+        assert {k: row[k] for k in COLUMNS} == plain and row["against"] == "softdtw"
+        assert 0.0 <= row["p_mcnemar"] <= 1.0 and row["only_this"] + row["only_against"] <= row["responses"]
+    assert paired[0]["only_this"] == paired[0]["only_against"] == 0 and paired[0]["p_mcnemar"] == 1.0
     assert main(["--runs", str(folder), "--methods", "dtw"]) == 2
     assert "--methods: ['dtw'] not among softdtw, lsq, likelihood" in capsys.readouterr().err
     assert main(["--runs", str(folder), "--noise", "2"]) == 2

@@ -41,3 +41,15 @@ def test_wilson_interval():
     low, high = wilson(90, 100)
     assert 0.82 < low < 0.9 < high < 0.95
     assert wilson(10, 10)[1] == 1.0
+
+
+def test_mcnemar_counts_the_responses_only_one_gets_right():
+    import numpy as np
+    from scipy.stats import binomtest
+
+    from eval.robustness import mcnemar
+
+    first = np.array([True] * 10 + [False] * 2 + [True] * 5)
+    second = np.array([False] * 10 + [True] * 2 + [True] * 5)
+    assert mcnemar(first, second) == (10, 2, binomtest(10, 12).pvalue)
+    assert mcnemar(first, first) == (0, 0, 1.0)

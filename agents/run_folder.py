@@ -68,12 +68,16 @@ class RunError(ValueError):
 
 
 # ------------------------------------------------------------------------------------ writing
-def run_owning(path: Path) -> Path | None:
-    """The run folder ``path`` is one of the files of (a run file's name beside a config.json),
-    else None: that file is its run's command's to write, and nothing else's."""
-    path = Path(path)
-    parent = path.absolute().parent
-    return parent if path.name in RUN_FILES and (parent / "config.json").is_file() else None
+def run_owning(path: Path) -> tuple[Path, str] | None:
+    """The run folder that ``path`` lies in a file or folder of (a run file's name beside a
+    config.json: its ``best/``, ``tb/``, ``checkpoint.pt``, ...), with that file's name, else None.
+    Links and ``.`` are resolved first: what counts is where the command would write. Those files
+    are their run's command's to write, and nothing else's."""
+    resolved = Path(path).resolve()
+    for part in (resolved, *resolved.parents):
+        if part.name in RUN_FILES and (part.parent / "config.json").is_file():
+            return part.parent, part.name
+    return None
 
 
 def derived_output(run: Path, out: Path | None, flag: str = "--out") -> Path:
@@ -217,7 +221,7 @@ class RunFolder:
         owner = run_owning(out)
         if owner is not None:
             raise UsageError(
-                f"{self.flag} {out} is the {out.name} of the run in {owner}, which that run's command "
+                f"{self.flag} {out} is in the {owner[1]} of the run in {owner[0]}, which that run's command "
                 f"writes; give another {self.flag}"
             )
         if out.is_dir() and self.note is None:

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.run_folder import RUN_FILES, RunError, TrainedRun, load_run
+from agents.run_folder import RunError, TrainedRun, load_run, run_owning
 from vecsim.identification.classifier import BarycenterClassifier, ClassifierError
 from vecsim.identification.least_squares import PARAMETERS, inertia_parameters
 from vecsim.identification.methods import METHODS, SoftDTW, build_method
@@ -108,9 +108,10 @@ def check_output(path: Path, overwrite: bool) -> None:
     """Refuse (UsageError) an existing ``--out`` without ``--overwrite``, and a file of a run
     folder's own (``checkpoint.pt``, ``classifier.pt``, ... beside a ``config.json``) even with it:
     the run's command writes those, and a classifier put there would no longer belong to the run."""
-    if (path.parent / "config.json").is_file() and path.name in RUN_FILES:
+    owner = run_owning(path)
+    if owner is not None:
         raise UsageError(
-            f"--out {path}: {path.name} is a file of the run in {path.parent}, which its own command writes; "
+            f"--out {path}: {owner[1]} is a file of the run in {owner[0]}, which its own command writes; "
             "give another --out"
         )
     replaceable(path, overwrite, "--out")

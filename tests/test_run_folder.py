@@ -325,9 +325,14 @@ def test_a_part_of_a_run_is_not_a_run_folder(run_dir):
     (run_dir / "best").mkdir()
     (run_dir / "best" / "checkpoint.pt").write_bytes(b"the best update's networks")
     before = checksum(run_dir)
-    with pytest.raises(UsageError, match=r"is the best of the run in .*, which that run's command writes"):
-        with RunFolder(run_dir / "best", overwrite=True):
-            pytest.fail("never entered")
+    link = run_dir.parent / f"{run_dir.name}-best-link"
+    link.symlink_to(run_dir / "best", target_is_directory=True)
+    (run_dir / "best" / "sub").mkdir()
+    for out in (run_dir / "best", run_dir / "best" / ".", link, run_dir / "best" / "sub", run_dir / "tb"):
+        with pytest.raises(UsageError, match=r"is in the (best|tb) of the run in .*, which that run's command"):
+            with RunFolder(out, overwrite=True):
+                pytest.fail("never entered")
+    (run_dir / "best" / "sub").rmdir()
     assert checksum(run_dir) == before
 
 

@@ -82,10 +82,16 @@ def run_owning(path: Path) -> tuple[Path, str] | None:
 
 def derived_output(run: Path, out: Path | None, flag: str = "--out") -> Path:
     """The folder where an eval command writes what it finds about ``run``: ``out``, by default
-    the run's own. Another run's folder is refused (UsageError): its figures and tables would be
-    taken for that run's."""
+    the run's own. Another run's folder, or a folder of a run's own files (``best/``, ``tb/``), is
+    refused (UsageError): what is written there would be taken for that run's."""
     if out is None or Path(out).resolve() == Path(run).resolve():
         return writable_dir(Path(run), flag)
+    owner = run_owning(out)
+    if owner is not None:
+        raise UsageError(
+            f"{flag} {out} is in the {owner[1]} of the run in {owner[0]}, which that run's command writes; "
+            f"give another {flag}"
+        )
     if (Path(out) / "config.json").is_file():
         raise UsageError(
             f"{flag} {out} is the folder of another run (it holds config.json): what is found about {run} "

@@ -219,8 +219,17 @@ def main(argv=None) -> int:
     except TrainingInterrupted as stop:
         print(f"{stop.reason} at update {stop.update}; {stop.advice}{kept(folder)}", file=sys.stderr)
         return stop.exit_code
-    except KeyboardInterrupt:  # before the training loop, which has its own handlers
-        print(f"{stopped.reason} before the first update: nothing was trained{kept(folder)}", file=sys.stderr)
+    except KeyboardInterrupt:  # outside the training loop, which has its own handlers
+        if folder.stood:  # after the last checkpoint, while the run's outputs were written
+            where = (
+                "after the last update's checkpoint, before the run's outputs (best sequence, classifier, "
+                "figures) were all written; --resume with the same flags writes them"
+            )
+        elif args.resume:
+            where = "before the next update: nothing more was trained"
+        else:
+            where = "before the first update: nothing was trained"
+        print(f"{stopped.reason} {where}{kept(folder)}", file=sys.stderr)
         return stopped.exit_code
     except WorkerLost as lost:
         print(f"error: {lost}", file=sys.stderr)

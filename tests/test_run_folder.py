@@ -329,7 +329,7 @@ def test_a_part_of_a_run_is_not_a_run_folder(run_dir):
     link.symlink_to(run_dir / "best", target_is_directory=True)
     (run_dir / "best" / "sub").mkdir()
     for out in (run_dir / "best", run_dir / "best" / ".", link, run_dir / "best" / "sub", run_dir / "tb"):
-        with pytest.raises(UsageError, match=r"is in the (best|tb) of the run in .*, which that run's command"):
+        with pytest.raises(UsageError, match=r"is in the (best|tb) of the run in .*, which that run's"):
             with RunFolder(out, overwrite=True):
                 pytest.fail("never entered")
     (run_dir / "best" / "sub").rmdir()
@@ -355,6 +355,10 @@ def test_eval_outputs_go_to_the_run_or_a_folder_of_no_other_run(run_dir, tmp_pat
     (other / "config.json").write_text("{}")
     with pytest.raises(UsageError, match="is the folder of another run"):
         derived_output(run_dir, other)
+    (other / "best").mkdir()
+    for inside in (other / "best", run_dir / "tb"):
+        with pytest.raises(UsageError, match=r"is in the (best|tb) of the run in"):
+            derived_output(run_dir, inside)
 
 
 def test_a_failing_new_run_removes_the_folders_it_made(tmp_path):

@@ -217,6 +217,10 @@ def main(argv=None) -> int:
     try:
         manifest = None if args.manifest is None else load_manifest(args.manifest)
         scenario = None if args.scenario is None else load_scenario(args.scenario)
+        resolved = [folder.resolve() for folder in args.run]
+        twice = [args.run[k] for k, folder in enumerate(resolved) if folder in resolved[:k]]
+        if twice:
+            raise RunError(f"--run: {twice[0]} is given twice (it would be one row)")
         sequences = {}
         for folder in args.run:  # each run must share the flags' (or else the first run's) files
             run = load_run(folder, need=("config.json", "best_sequence.json"))

@@ -302,6 +302,7 @@ CASES = [
     (classifiers, ["--runs", "{run}", "--methods", "softdtw,softdtw"], "--methods: 'softdtw,softdtw' names a method twice"),
     (classifiers, ["--runs", "{run}", "--noise", "1,1"], "argument --noise: must not repeat a value"),
     (classifiers, ["--runs", "{run}", "{run}/"], "is given twice (its rows would be counted twice)"),
+    (baselines, ["--run", "{run}", "--run", "{run}/", "--paired"], "--run: {run} is given twice (it would be one row)"),
     (classifiers, ["--runs", "{run}", "--series", "100000000"], "argument --series: must be at most 10000"),
     (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{run}", "--overwrite", "--scenario", "{a3_zero}"],
      "reward.a3 must be > 0"),

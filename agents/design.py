@@ -49,7 +49,7 @@ from vecsim.inputs.cli import (
     positive_int,
     seed_int,
 )
-from vecsim.inputs.files import replacing, write_text
+from vecsim.inputs.files import write_figure, write_text
 from vecsim.inputs.limits import MIN_REALISATIONS
 from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
 from vecsim.inputs.scenario import ScenarioError, load_scenario
@@ -161,10 +161,7 @@ def write_outputs(args, manifest, scenario, sequence, classifier, rows) -> None:
     ax.set_title(f"Designed sequences: {title}")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    with replacing(out / "objective.png") as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    write_figure(fig, out / "objective.png")
     plot_actuators(sequence, ActionLayout.of(manifest), out / "actuators.png", title)
 
 

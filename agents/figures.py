@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.metrics import best_update
 from vecsim.inputs.action import ActionLayout
-from vecsim.inputs.files import replacing
+from vecsim.inputs.files import write_figure
 from vecsim.inputs.sequence import Sequence
 
 SIZE = (10, 7)  # inches at 100 dpi: 1000 x 700 pixels, as every figure of eval.plots
@@ -50,10 +50,7 @@ def plot_reward(rows: list[dict], path: Path, title: str) -> None:
     ax.set_ylabel("episode return (Eq. 11)")
     ax.set_title(f"Episode return: {title}")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    write_figure(fig, path)
 
 
 def plot_actuators(sequence: Sequence, layout: ActionLayout, path: Path, title: str) -> None:
@@ -72,7 +69,4 @@ def plot_actuators(sequence: Sequence, layout: ActionLayout, path: Path, title: 
     ax.set_xticks(slots)
     ax.set_title(f"Actuator utilisation of the best sequence: {title}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    write_figure(fig, path)

@@ -31,7 +31,7 @@ from agents.run_folder import RunError, derived_output, load_run
 from vecsim.episodes.calibration import sequence_responses
 from vecsim.inputs.action import AXES, ActionLayout
 from vecsim.inputs.cli import UsageError, input_dir, output_dir, positive_int, seed_int
-from vecsim.inputs.files import replacing
+from vecsim.inputs.files import write_figure
 
 
 def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: str, path: Path) -> None:
@@ -51,10 +51,7 @@ def plot_series(series: np.ndarray, names: list[str], sample_hz: float, title: s
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    write_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -31,7 +31,7 @@ from agents.figures import pyplot
 from agents.run_folder import RunError, TrainedRun, derived_output, load_run
 from vecsim.episodes.calibration import HELD_OUT_SEED_OFFSET, sequence_responses
 from vecsim.inputs.cli import UsageError, bounded_int, input_dir, interrupted, number_list, output_dir
-from vecsim.inputs.files import replacing
+from vecsim.inputs.files import replacing, write_figure
 from vecsim.inputs.limits import NOISE_MULTIPLIER_RANGE
 from vecsim.physics.noise import scale_noise
 
@@ -110,10 +110,7 @@ def plot(rows: list[dict], out: Path, name: str) -> None:
         ax.set_ylim(0, 1.05)
         ax.set_title(f"{title}: {name}")
         ax.grid(alpha=0.3)
-        fig.tight_layout()
-        with replacing(out / f"robustness_{kind}.png") as tmp:
-            fig.savefig(tmp, dpi=100)
-        plt.close(fig)
+        write_figure(fig, out / f"robustness_{kind}.png")
 
 
 def main(argv=None) -> int:

@@ -43,6 +43,17 @@ def replacing(path: str | Path):
         tmp.unlink(missing_ok=True)
 
 
+def write_figure(fig, path: str | Path) -> None:
+    """A matplotlib figure laid out tight, written whole to ``path`` (``replacing``; 100 dpi, the
+    format by the suffix, which the temporary name keeps), then closed."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    with replacing(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+
+
 def write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` whole (``replacing``)."""
     with replacing(path) as tmp:

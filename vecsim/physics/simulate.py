@@ -29,7 +29,7 @@ from vecsim.inputs.cli import (
     seed_int,
     writable_dir,
 )
-from vecsim.inputs.files import replacing
+from vecsim.inputs.files import replacing, write_figure
 from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
 from vecsim.inputs.sequence import Sequence, SequenceError, load_sequence
 from vecsim.physics.dynamics import Plant, initial_state
@@ -101,10 +101,7 @@ def plot(result: dict, path: Path, title: str) -> None:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
-    fig.tight_layout()
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    write_figure(fig, path)
 
 
 MAX_OMEGA0 = 1.0  # rad/s, 57 deg/s: ten times any termination limit a deployer would use

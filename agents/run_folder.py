@@ -80,18 +80,23 @@ def run_owning(path: Path) -> tuple[Path, str] | None:
     return None
 
 
+def refuse_part_of_run(path: Path, flag: str) -> None:
+    """Refuse (UsageError) a folder to write that lies in a run's own files (``run_owning``)."""
+    owner = run_owning(path)
+    if owner is not None:
+        raise UsageError(
+            f"{flag} {path} is in the {owner[1]} of the run in {owner[0]}, which that run's command writes; "
+            f"give another {flag}"
+        )
+
+
 def derived_output(run: Path, out: Path | None, flag: str = "--out") -> Path:
     """The folder where an eval command writes what it finds about ``run``: ``out``, by default
     the run's own. Another run's folder, or a folder of a run's own files (``best/``, ``tb/``), is
     refused (UsageError): what is written there would be taken for that run's."""
     if out is None or Path(out).resolve() == Path(run).resolve():
         return writable_dir(Path(run), flag)
-    owner = run_owning(out)
-    if owner is not None:
-        raise UsageError(
-            f"{flag} {out} is in the {owner[1]} of the run in {owner[0]}, which that run's command writes; "
-            f"give another {flag}"
-        )
+    refuse_part_of_run(out, flag)
     if (Path(out) / "config.json").is_file():
         raise UsageError(
             f"{flag} {out} is the folder of another run (it holds config.json): what is found about {run} "
@@ -224,12 +229,7 @@ class RunFolder:
         undoing what an overwrite killed halfway left there; a command with long work before it
         writes calls this first, so that the refusal comes before the work."""
         out = self.out
-        owner = run_owning(out)
-        if owner is not None:
-            raise UsageError(
-                f"{self.flag} {out} is in the {owner[1]} of the run in {owner[0]}, which that run's command "
-                f"writes; give another {self.flag}"
-            )
+        refuse_part_of_run(out, self.flag)
         if out.is_dir() and self.note is None:
             self.note = recover(out)
             if self.note:

@@ -134,7 +134,7 @@ def run_baselines(args, manifest, scenario, runs: dict | None = None) -> list[di
             "wheel_energy_j": float(detail["wheel_energy_j"]), "slots": steps / args.score_envs,
             "search_steps": int(used),
         })  # fmt: skip
-    if getattr(args, "paired", False):
+    if args.paired:
         reference = f"run {next(iter(runs))}"
         for row in rows:
             row.update(paired(per_env[row["method"]], per_env[reference]))

@@ -65,6 +65,13 @@ def test_baselines_small_budget(run_dir, capsys):
     assert rows[methods.index("chirp")]["thruster_on_time_s"] == 0.0
     # the four-slot thruster sequence of the fixture fires thrusters, at most 4 slots x 5 s
     assert 0.0 < rows[-1]["thruster_on_time_s"] <= 20.0
+    # --paired: the same rows, each with its difference from the run on the same environments
+    assert main([*args, "--paired"]) == 0
+    paired_rows = json.loads(capsys.readouterr().out)
+    for row, plain in zip(paired_rows, rows, strict=True):
+        assert {k: row[k] for k in COLUMNS} == plain
+        assert row["diff"] == pytest.approx(row["return"] - rows[-1]["return"])
+    assert paired_rows[-1]["diff"] == 0.0 and paired_rows[-1]["p_ttest"] == 1.0
 
 
 def test_bad_excitation_flags_are_refused_before_the_searches(run_dir, capsys):

@@ -303,6 +303,7 @@ CASES = [
     (classifiers, ["--runs", "{run}", "--noise", "1,1"], "argument --noise: must not repeat a value"),
     (classifiers, ["--runs", "{run}", "{run}/"], "is given twice (its rows would be counted twice)"),
     (baselines, ["--run", "{run}", "--run", "{run}/", "--paired"], "--run: {run} is given twice (it would be one row)"),
+    (baselines, ["--paired"], "--paired compares with the first --run: give one"),
     (classifiers, ["--runs", "{run}", "--series", "100000000"], "argument --series: must be at most 10000"),
     (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{run}", "--overwrite", "--scenario", "{a3_zero}"],
      "reward.a3 must be > 0"),

@@ -8,8 +8,11 @@ import torch
 
 from agents.checkpoint import CHECKPOINT_FORMAT, CheckpointError, load_checkpoint
 from agents.train import build_parser, main, resolve_config
-from agents.trainer import train
+from agents.trainer import Learner, load_state, train
 from tests.helpers import training_flags
+from vecsim.envs.torchrl import DeployerEnv
+from vecsim.inputs.manifest import load_manifest
+from vecsim.inputs.scenario import load_scenario
 
 
 def tiny_args(out: Path, extra=()):
@@ -54,3 +57,17 @@ def test_a_checkpoint_with_damaged_running_episodes_is_refused(tmp_path, capsys)
         assert main(tiny_args(tmp_path, ["--resume"])) == 2
         assert message in capsys.readouterr().err
         assert (tmp_path / "metrics.csv").read_bytes() == before
+
+
+def test_the_committed_card_run_loads_with_its_documented_resume_command():
+    """results/card, the unfinished Table 1 run, continues on this code: the command that
+    results/README.md gives accepts its checkpoint, networks, running episodes and metrics (the
+    next update itself is what test_trainer's moved-run test checks on a tiny run)."""
+    card = Path(__file__).parents[1] / "results" / "card"
+    argv = ["--num-envs", "16", "--out", str(card), "--resume", "--total-frames", "983040"]
+    config = resolve_config(build_parser().parse_args(argv))
+    env = DeployerEnv(config.num_envs, load_manifest(config.manifest), load_scenario(config.scenario))
+    learner = Learner.build(config.ppo, env.action_spec.shape[-1], config.frames_per_update)
+    state, progress = load_state(card, config, learner, env)
+    assert (progress.update, progress.frames) == (1, 32768) and progress.best["update"] == 1
+    assert len(progress.rows) == 1 and state["in_flight"]["episodes"]["slot"].shape == (16,)

@@ -1,20 +1,30 @@
 """Sequence x classifier: identification accuracy of soft-DTW, least squares and likelihood.
 
     python -m eval.classifiers --runs runs/default runs/prbs-10 ... [--noise 1,2,4]
-        [--vary both|sensor|actuation] [--series 10] [--methods softdtw,lsq,likelihood] [--seed 0] [--json]
+        [--vary both|sensor|actuation] [--series 10] [--methods softdtw,lsq,likelihood] [--seed 0]
+        [--uncertainty 0,0.5,1,2,4 [--plot accuracy.png]] [--paired] [--json]
 
 Every folder is a training run or a folder of ``eval.excite`` (config.json, best_sequence.json,
-classifier.pt). Its sequence is simulated (``vecsim.physics.simulate``) at every candidate configuration,
-``--series`` noisy spacecraft each, with the noise that ``--vary`` names (the sensor's, the
-actuation's, or both, the default) multiplied by each ``--noise`` factor, and every response is
-classified by each method: ``softdtw``, the folder's classifier (calibrated at 1x); ``lsq``, the
-least-squares inertia estimate (``vecsim.identification.least_squares``); ``likelihood``, the multiple-model
-likelihood (``vecsim.identification.likelihood``). The classical methods assume the manifest's 1x noise too.
-For each: the accuracy of the nearest (most likely) configuration with its 95% Wilson interval, the
-share of responses the method's open set calls "unknown" (chi-square or calibrated threshold), and
-the sequence's slots, thruster on-time (s at full output, all thrusters) and wheel energy (J), the
-means of the 1x responses. Every method identifies the same responses, so ``--paired`` compares
-each with the first of ``--methods`` by the exact McNemar test.
+classifier.pt). Its sequence is simulated (``vecsim.physics.simulate``) at every candidate
+configuration, ``--series`` noisy spacecraft each, with the noise that ``--vary`` names (the
+sensor's, the actuation's, or both, the default) multiplied by each ``--noise`` factor, and every
+response is classified by each method: ``softdtw``, the folder's classifier (calibrated at 1x);
+``lsq``, the least-squares inertia estimate (``vecsim.identification.least_squares``);
+``likelihood``, the multiple-model likelihood (``vecsim.identification.likelihood``). The
+classical methods assume the manifest's 1x noise too.
+
+``--uncertainty`` draws the truth outside the model: at each multiplier of the manifest's
+``[uncertainty]`` section, the same ``--series`` spacecraft (``vecsim.physics.hardware``) with
+hardware deviations of that size (bus inertia and centre of mass, thruster tilts, gyro scale and
+misalignment, wheel axes), each spacecraft keeping its hardware through its configurations, while
+every method keeps assuming the manifest.
+
+For each: the accuracy of the nearest (most likely) configuration with its 95% Wilson interval;
+the shares of responses the method's open set answers right, wrong (a known configuration, not
+the true one) and "unknown" (chi-square or calibrated threshold); the sequence's slots, thruster
+on-time (s at full output, all thrusters) and wheel energy (J), the means of the 1x responses.
+Every method identifies the same responses, so ``--paired`` compares each with the first of
+``--methods`` by the exact McNemar test.
 """
 
 from __future__ import annotations
@@ -29,60 +39,87 @@ import numpy as np
 from agents.run_folder import RunError, load_run
 from eval.robustness import mcnemar, wilson
 from vecsim.identification.methods import METHODS, build_method
-from vecsim.inputs.cli import UsageError, bounded_int, input_dir, interrupted, number_list, seed_int
+from vecsim.inputs.cli import (
+    UsageError,
+    bounded_int,
+    input_dir,
+    interrupted,
+    number_list,
+    output_file,
+    replaceable,
+    seed_int,
+    writable_dir,
+)
+from vecsim.inputs.files import write_figure
 from vecsim.inputs.scenario import candidate_stages
+from vecsim.physics.hardware import draw_spacecraft
 from vecsim.physics.noise import scale_noise
 from vecsim.physics.simulate import simulate
 
 VARIED = ("both", "sensor", "actuation")
-COLUMNS = ["sequence", "method", "vary", "noise", "responses", "correct", "accuracy", "ci_low", "ci_high",
-           "unknown", "slots", "thruster_on_time_s", "wheel_energy_j"]  # fmt: skip
+COLUMNS = ["sequence", "method", "vary", "noise", "uncertainty", "responses", "correct", "accuracy",
+           "ci_low", "ci_high", "right", "wrong", "unknown", "slots", "thruster_on_time_s",
+           "wheel_energy_j"]  # fmt: skip
+HARDWARE_SEED = 7919  # added to --seed for the spacecraft's hardware, apart from every recording's seed
 
 
 def compare(
     folder: Path, noise: list[float], series: int, methods: list[str], seed: int, vary: str = "both",
-    label: str | None = None, paired: bool = False,
+    label: str | None = None, paired: bool = False, uncertainty: list[float] | None = None,
 ) -> list[dict]:  # fmt: skip
     """The rows (``COLUMNS``) of one folder, with the noise ``vary`` names multiplied; ``label``
     names its sequence in the rows (default: the folder's name). ``paired``: each row also
-    compares its method with the first of ``methods`` on the same responses (exact McNemar)."""
+    compares its method with the first of ``methods`` on the same responses (exact McNemar).
+    ``uncertainty``: multipliers of the manifest's ``[uncertainty]``; each level simulates the same
+    ``series`` spacecraft (``vecsim.physics.hardware``), each keeping its hardware through the
+    configurations, with deviations of that size (row "uncertainty"); None: every recording draws
+    its own output errors and the hardware is the manifest's (row "uncertainty" None)."""
     run = load_run(folder)
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
     candidates = [manifest.configuration(s) for s in stages]
     identifiers = {m: build_method(m, classifier, manifest, sequence, candidates) for m in methods}
-    counts = {(m, k): [0, 0, 0] for m in methods for k in noise}
-    right = {(m, k): [] for m in methods for k in noise}  # per response, in one order for every method
+    levels = [(u, k) for u in (uncertainty or [None]) for k in noise]
+    counts = {(m, *level): [0, 0, 0, 0] for m in methods for level in levels}  # nearest, total, right, wrong
+    hits = {key: [] for key in counts}  # per response, in one order for every method
     usage = []
-    for k in noise:
+    for u, k in levels:
         noisy = scale_noise(
             manifest, sensor=k if vary != "actuation" else 1.0, actuation=k if vary != "sensor" else 1.0
         )
+        craft = None if u is None else draw_spacecraft(noisy, series, seed + HARDWARE_SEED, u)
         for index, stage in enumerate(stages):
-            out = simulate(noisy, stage, sequence, realisations=series, seed=seed + 1000 * index)
-            if k == 1.0:
+            out = simulate(
+                noisy, stage, sequence, realisations=series, seed=seed + 1000 * index, spacecraft=craft
+            )
+            if k == 1.0 and u == (uncertainty or [None])[0]:
                 usage.append((out["thruster_on_time"].sum(-1).mean(), out["wheel_energy"].sum(-1).mean()))
             t, rates = out["t"], out["omega_measured"]
             for name, method in identifiers.items():
                 results = method.identify(t, rates, out["wheel_speed"])
-                tally = counts[(name, k)]
-                right[(name, k)] += [r["nearest"] == candidates[index].name for r in results]
-                tally[0] += sum(r["nearest"] == candidates[index].name for r in results)
+                tally = counts[(name, u, k)]
+                for r in results:
+                    hit = r["nearest"] == candidates[index].name
+                    hits[(name, u, k)].append(hit)
+                    tally[0] += hit
+                    tally[2] += bool(hit and r["known"])
+                    tally[3] += bool(r["known"] and not hit)
                 tally[1] += len(results)
-                tally[2] += sum(not r["known"] for r in results)
-    on_time, energy = (float(np.mean(u)) for u in zip(*usage)) if usage else (float("nan"),) * 2
+    on_time, energy = (float(np.mean(v)) for v in zip(*usage)) if usage else (float("nan"),) * 2
     rows = []
-    for (method, k), (correct, total, unknown) in counts.items():
+    for (method, u, k), (correct, total, known_right, wrong) in counts.items():
         low, high = wilson(correct, total)
         rows.append({
-            "sequence": label or folder.name, "method": method, "vary": vary, "noise": k, "responses": total,
-            "correct": correct,
-            "accuracy": correct / total, "ci_low": low, "ci_high": high, "unknown": unknown / total,
+            "sequence": label or folder.name, "method": method, "vary": vary, "noise": k, "uncertainty": u,
+            "responses": total, "correct": correct,
+            "accuracy": correct / total, "ci_low": low, "ci_high": high,
+            "right": known_right / total, "wrong": wrong / total,
+            "unknown": 1.0 - (known_right + wrong) / total,
             "slots": len(sequence),
             "thruster_on_time_s": on_time, "wheel_energy_j": energy,
         })  # fmt: skip
         if paired:
-            this, first = np.array(right[(method, k)]), np.array(right[(methods[0], k)])
+            this, first = np.array(hits[(method, u, k)]), np.array(hits[(methods[0], u, k)])
             only_this, only_first, p = mcnemar(this, first)
             rows[-1].update({"against": methods[0], "only_this": only_this, "only_against": only_first,
                              "p_mcnemar": p})  # fmt: skip
@@ -118,8 +155,53 @@ def build_parser() -> argparse.ArgumentParser:
         help="also every method against the first of --methods on the same responses: the responses "
         "only one of the two gets right, and the exact McNemar test's p-value",
     )  # fmt: skip
+    parser.add_argument(
+        "--uncertainty", type=number_list(zero=True), default=None,
+        help="multipliers of the manifest's [uncertainty] section, the hardware the methods do not know "
+        "(0: the manifest exact, 1: its reference level, docs/MODEL.md): at each, the same --series "
+        "spacecraft, each keeping its hardware through its configurations (default: none; every "
+        "recording draws its own output errors, the hardware is the manifest's)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--plot", type=output_file(".png", ".pdf", ".svg"), default=None,
+        help="also draw the nearest configuration's accuracy against --uncertainty, a line per method "
+        "and a panel per sequence and noise (needs two --uncertainty values or more)",
+    )  # fmt: skip
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --plot file")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     return parser
+
+
+def plot_uncertainty(rows: list[dict], path: Path) -> None:
+    """Nearest-right accuracy with its 95% interval against the uncertainty multiplier: a line per
+    method, a panel per sequence and noise multiplier."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = list(dict.fromkeys((r["sequence"], r["noise"]) for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    columns = min(3, len(panels))
+    lines = -(-len(panels) // columns)
+    fig, axes = plt.subplots(lines, columns, figsize=(4.2 * columns, 3.2 * lines), squeeze=False)
+    for ax, (sequence, noise) in zip(axes.flat, panels):
+        for method in methods:
+            mine = [r for r in rows if (r["sequence"], r["noise"], r["method"]) == (sequence, noise, method)]
+            u = [r["uncertainty"] for r in mine]
+            accuracy = np.array([r["accuracy"] for r in mine])
+            band = np.array([[r["accuracy"] - r["ci_low"], r["ci_high"] - r["accuracy"]] for r in mine]).T
+            ax.errorbar(u, accuracy, yerr=band, marker="o", ms=3, capsize=2, label=method)
+        ax.axhline(0.95, color="0.6", lw=0.6, ls="--")
+        ax.set_title(f"{sequence}, {noise:g}x noise", fontsize=9)
+        ax.set_xlabel("uncertainty (x reference)")
+        ax.set_ylabel("nearest configuration right")
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=8)
+    write_figure(fig, path)
 
 
 def main(argv=None) -> int:
@@ -133,6 +215,10 @@ def main(argv=None) -> int:
             raise UsageError(f"--methods: {args.methods!r} names a method twice (it would be counted twice)")
         if 1.0 not in args.noise:
             raise UsageError("--noise must include 1 (the sequence's usage is measured there)")
+        if args.plot is not None:
+            if len(args.uncertainty or []) < 2:
+                raise UsageError("--plot draws accuracy against --uncertainty: give two values or more")
+            replaceable(args.plot, args.overwrite, "--plot")
         resolved = [folder.resolve() for folder in args.runs]
         twice = [args.runs[k] for k, folder in enumerate(resolved) if folder in resolved[:k]]
         if twice:
@@ -143,10 +229,21 @@ def main(argv=None) -> int:
             row
             for folder, label in zip(args.runs, labels)
             for row in compare(
-                folder, args.noise, args.series, methods, args.seed, args.vary, label, args.paired
+                folder,
+                args.noise,
+                args.series,
+                methods,
+                args.seed,
+                args.vary,
+                label,
+                args.paired,
+                args.uncertainty,
             )
         ]
-    except (RunError, UsageError, ValueError) as err:
+        if args.plot is not None:
+            writable_dir(args.plot.parent, "--plot")
+            plot_uncertainty(rows, args.plot)
+    except (RunError, UsageError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -155,15 +252,18 @@ def main(argv=None) -> int:
         print(json.dumps(rows, indent=2))
         return 0
     noise = f"{args.vary} noise"
+    hardware = " uncertainty |" if args.uncertainty else ""
     against = f" only it / only {methods[0]} (McNemar p) |" if args.paired else ""
-    head = f"| sequence | method | {noise} | accuracy (95% CI) | unknown | slots | thruster s | wheel J |"
-    print(head + against)
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |" + (" --- |" if args.paired else ""))
+    print(f"| sequence | method | {noise} |{hardware} accuracy (95% CI) | right / wrong / unknown | slots | "
+          f"thruster s | wheel J |{against}")  # fmt: skip
+    print("| --- " * (8 + bool(hardware) + bool(against)) + "|")
     for r in rows:
+        level = f" {r['uncertainty']:g}x |" if args.uncertainty else ""
         pair = f" {r['only_this']} / {r['only_against']} ({r['p_mcnemar']:.2g}) |" if args.paired else ""
-        print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x | {r['accuracy']:.3f} "
-              f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['unknown']:.2f} | {r['slots']} | "
-              f"{r['thruster_on_time_s']:.1f} | {r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
+        print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x |{level} {r['accuracy']:.3f} "
+              f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['right']:.2f} / {r['wrong']:.2f} / "
+              f"{r['unknown']:.2f} | {r['slots']} | {r['thruster_on_time_s']:.1f} | "
+              f"{r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
     return 0
 
 

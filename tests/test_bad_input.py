@@ -110,6 +110,11 @@ def bad(tmp_path_factory, run_dir_module):
     files["copy_of_tel1"] = str(tmp / "copy_of_tel1.csv")
     files["huge_slot"] = _manifest_with(tmp, "huge_slot", "slot_duration = 5.0", "slot_duration = 1e308")
     files["wild_rate"] = _manifest_with(tmp, "wild_rate", "omega0_sigma = 1.0e-4", "omega0_sigma = 1.0")
+    for name, line in (("negative_tilt", "thruster_tilt_sigma = -0.001"), ("loose_bus", "bus_inertia_sigma = 0.5"),
+                       ("unknown_error", "bus_mass_sigma = 0.01")):  # fmt: skip
+        files[name] = _manifest_with(
+            tmp, name, "omega0_sigma = 1.0e-4", f"omega0_sigma = 1.0e-4\n[uncertainty]\n{line}"
+        )
     files["huge_int"] = _manifest_with(tmp, "huge_int", "max_slots = 10", "max_slots = 1" + "0" * 5000)
     files["same_name"] = _manifest_with(
         tmp, "same_name", 'order = ["P1", "P2"]',
@@ -305,6 +310,19 @@ CASES = [
     (baselines, ["--run", "{run}", "--run", "{run}/", "--paired"], "--run: {run} is given twice (it would be one row)"),
     (baselines, ["--paired"], "--paired compares with the first --run: give one"),
     (classifiers, ["--runs", "{run}", "--series", "100000000"], "argument --series: must be at most 10000"),
+    (classifiers, ["--runs", "{run}", "--uncertainty", "-1"], "argument --uncertainty: must be finite numbers >= 0"),
+    (classifiers, ["--runs", "{run}", "--uncertainty", "0,1,0"], "argument --uncertainty: must not repeat a value"),
+    (classifiers, ["--runs", "{run}", "--uncertainty", "100"],
+     "--uncertainty 100 times uncertainty.bus_inertia_sigma 0.01 of deployer is 1, above 0.1"),
+    (classifiers, ["--runs", "{run}", "--uncertainty", "1", "--plot", "{tmp}/u.png"],
+     "--plot draws accuracy against --uncertainty: give two values or more"),
+    (classifiers, ["--runs", "{run}", "--uncertainty", "0,1", "--plot", "{tmp}/u.txt"], "must end in .png or .pdf or .svg"),
+    (classifiers, ["--runs", "{run}", "--uncertainty", "0,1", "--plot", "{afile}"], "must end in"),
+    (simulate, ["--manifest", "{negative_tilt}", *SIM[2:], "--out", "{tmp}/x.npz"],
+     "uncertainty.thruster_tilt_sigma must be >= 0, got -0.001"),
+    (simulate, ["--manifest", "{loose_bus}", *SIM[2:], "--out", "{tmp}/x.npz"],
+     "uncertainty.bus_inertia_sigma 0.5 is above 0.1"),
+    (simulate, ["--manifest", "{unknown_error}", *SIM[2:], "--out", "{tmp}/x.npz"], "bus_mass_sigma"),
     (excite, ["pitch", "--slots", "1", "--budget-s", "5", "--out", "{run}", "--overwrite", "--scenario", "{a3_zero}"],
      "reward.a3 must be > 0"),
     (design, ["--max-slots", "1", "--starts", "1", "--iterations", "1", "--out", "{run}"], "already holds"),

@@ -59,3 +59,27 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch
     assert "--methods: ['dtw'] not among softdtw, lsq, likelihood" in capsys.readouterr().err
     assert main(["--runs", str(folder), "--noise", "2"]) == 2
     assert "--noise must include 1" in capsys.readouterr().err
+
+
+def test_uncertainty_levels_share_their_spacecraft_and_draw_a_figure(tmp_path, capsys):
+    """Each --uncertainty level is a row per method and noise; right + wrong + unknown is every
+    response; the figure is written, and not replaced without --overwrite."""
+    folder = tmp_path / "pitch"
+    assert (
+        excite(["pitch", "--slots", "1", "--budget-s", "5", "--realisations", "6", "--out", str(folder)]) == 0
+    )
+    capsys.readouterr()
+    figure = tmp_path / "accuracy.png"
+    argv = ["--runs", str(folder), "--series", "4", "--noise", "1", "--methods", "likelihood,lsq"]
+    assert main([*argv, "--uncertainty", "0,4", "--plot", str(figure), "--paired", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["method"], r["uncertainty"]) for r in rows] == [
+        (m, u) for m in ("likelihood", "lsq") for u in (0.0, 4.0)
+    ]
+    for row in rows:
+        assert list(row)[: len(COLUMNS)] == COLUMNS and row["responses"] == 4 * 3
+        assert abs(row["right"] + row["wrong"] + row["unknown"] - 1.0) < 1e-12
+        assert row["right"] <= row["accuracy"]
+    assert figure.stat().st_size > 10_000
+    assert main([*argv, "--uncertainty", "0,4", "--plot", str(figure)]) == 2
+    assert f"--plot {figure} exists: give --overwrite to replace it" in capsys.readouterr().err

@@ -138,23 +138,24 @@ def bounded_int(high: int, low: int = 1):
     return parse
 
 
-def number_list(kind=float, bounds: tuple | None = None):
-    """Comma-separated finite numbers > 0 (``kind`` float or int), at least one, none twice (a
-    value given twice would be counted twice); with ``bounds`` (low, high), each within them."""
+def number_list(kind=float, bounds: tuple | None = None, zero: bool = False):
+    """Comma-separated finite numbers > 0 (``kind`` float or int; >= 0 with ``zero``), at least
+    one, none twice (a value given twice would be counted twice); with ``bounds`` (low, high),
+    each within them."""
 
     def parse(text: str) -> list:
         try:
             values = [(decimal if kind is float else integer)(v) for v in text.split(",")]
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be comma-separated numbers, got {text!r}") from None
-        if not values or not all(math.isfinite(v) and v > 0 for v in values):
-            raise argparse.ArgumentTypeError(f"must be finite numbers > 0, got {text!r}")
+        if not values or not all(math.isfinite(v) and (v > 0 or zero and v == 0) for v in values):
+            least = ">= 0" if zero else "> 0"
+            raise argparse.ArgumentTypeError(f"must be finite numbers {least}, got {text!r}")
         if bounds is not None and not all(bounds[0] <= v <= bounds[1] for v in values):
             raise argparse.ArgumentTypeError(f"must each be in [{bounds[0]:g}, {bounds[1]:g}], got {text!r}")
-        if not all(sys.float_info.min <= v <= MAX_MAGNITUDE for v in values):
-            raise argparse.ArgumentTypeError(
-                f"must each be in [{sys.float_info.min:.3g}, {MAX_MAGNITUDE:g}], got {text!r}"
-            )
+        if not all(v == 0 or sys.float_info.min <= v <= MAX_MAGNITUDE for v in values):
+            low = "0" if zero else f"{sys.float_info.min:.3g}"
+            raise argparse.ArgumentTypeError(f"must each be in [{low}, {MAX_MAGNITUDE:g}], got {text!r}")
         if len(set(values)) < len(values):
             raise argparse.ArgumentTypeError(f"must not repeat a value, got {text!r}")
         return values

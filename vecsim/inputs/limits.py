@@ -20,3 +20,4 @@ MAX_SERIES = 100_000  # samples of a classifier series: soft-DTW's cost and memo
 MAX_SLOTS = 1000  # slots an episode; bounds the memory of an episode's response
 MAX_SLOT_STEPS = 100_000  # integration steps a slot; a longer slot is a typo, not a manoeuvre
 SAMPLING_RTOL = 1e-3  # a telemetry sample may lie this part of a step off its regular time (float32 clocks)
+UNCERTAINTY_LIMIT = 0.1  # an [uncertainty] sigma times --uncertainty: beyond, no longer a small deviation

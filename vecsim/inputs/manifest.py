@@ -15,13 +15,15 @@ from pathlib import Path
 import numpy as np
 
 from vecsim.inputs.files import as_number, check_table, content_digest, read_toml
-from vecsim.inputs.limits import MAX_MAGNITUDE, MAX_SLOT_STEPS, MAX_SLOTS
+from vecsim.inputs.limits import MAX_MAGNITUDE, MAX_SLOT_STEPS, MAX_SLOTS, UNCERTAINTY_LIMIT
 from vecsim.inputs.massprops import (
     Box,
     Configuration,
     Cylinder,
+    MassProperties,
     PhysicsError,
     PointMass,
+    composite,
     configuration,
     deployment_configurations,
 )
@@ -74,6 +76,18 @@ SCHEMA = {
         "disturbance_torque_sigma": ("float", 0.0),
         "omega0_sigma": ("float", 0.0),
     },
+    # What the identification does not know (Uncertainty): a reference level, 1 sigma, with
+    # its sources in the class's docstring and docs/MODEL.md
+    "uncertainty": {
+        "bus_inertia_sigma": ("float", 0.01),
+        "bus_product_sigma": ("float", 0.005),
+        "bus_com_sigma": ("float", 0.01),
+        "thruster_tilt_sigma": ("float", math.radians(0.25)),
+        "thruster_position_sigma": ("float", 0.005),
+        "gyro_scale_sigma": ("float", 1.0e-4),
+        "gyro_misalignment_sigma": ("float", 1.0e-4),
+        "wheel_axis_sigma": ("float", math.radians(0.1)),
+    },
 }
 BODY_SCHEMA = {
     "box": {"mass": "float", "size": "vector3", "position": "vector3", "rotation": "matrix"},
@@ -88,7 +102,7 @@ BODY_SCHEMA = {
 }
 BODY_OPTIONAL = {"rotation"}
 TOP_LEVEL = {"name", "description", "bus", "payloads", "deployment", *SCHEMA}
-OPTIONAL_SECTIONS = {"noise", "simulation"}
+OPTIONAL_SECTIONS = {"noise", "simulation", "uncertainty"}
 
 
 @dataclass(frozen=True)
@@ -171,6 +185,37 @@ class Noise:
 
 
 @dataclass(frozen=True)
+class Uncertainty:
+    """How well the hardware is known: 1-sigma deviations of the spacecraft as built from what the
+    manifest says, which the simulator can draw as the truth (``vecsim.physics.hardware``, scaled by
+    ``--uncertainty``) while every identification method keeps assuming the manifest. The defaults
+    are a reference level:
+
+    ``bus_inertia_sigma`` 0.01, relative error of each moment of the bus's own central inertia
+    (oscillation rigs measure moments of inertia to better than 1%: SAWE paper 1013, "Error Terms
+    for Moment of Inertia Measurement"); ``bus_product_sigma`` 0.005, error of each product of
+    inertia relative to the geometric mean of its two moments (an estimate); ``bus_com_sigma`` 0.01 m
+    per axis, the bus's centre of mass (an estimate, 1 cm); ``thruster_tilt_sigma`` 0.25 degree in
+    rad, about each axis across the thrust (alignment after careful integration is tenths of a
+    degree); ``thruster_position_sigma`` 0.005 m per axis, thrusters given by position only (an
+    estimate); ``gyro_scale_sigma`` 1e-4, each axis's scale factor (100 ppm, LN-200 class FOG);
+    ``gyro_misalignment_sigma`` 1e-4 rad, each off-diagonal term of the gyro's axes (an estimate);
+    ``wheel_axis_sigma`` 0.1 degree in rad, about each axis across each wheel's spin axis (an
+    estimate). The thrusters' force scale, the wheels' voltage and the rods' dipole errors are the
+    ``[noise]`` section's, which the methods do know as priors.
+    """
+
+    bus_inertia_sigma: float
+    bus_product_sigma: float
+    bus_com_sigma: float
+    thruster_tilt_sigma: float
+    thruster_position_sigma: float
+    gyro_scale_sigma: float
+    gyro_misalignment_sigma: float
+    wheel_axis_sigma: float
+
+
+@dataclass(frozen=True)
 class Simulation:
     """Integration step ``dt`` s, actuation slot length ``slot_duration`` s, at most ``max_slots``
     slots an episode, termination when any |omega| component exceeds ``rate_limit`` rad/s."""
@@ -194,6 +239,8 @@ class Manifest:
     gyro: Gyro
     noise: Noise
     simulation: Simulation
+    uncertainty: Uncertainty
+    bus: MassProperties  # the bus alone, about its own centre of mass
     digest: str = ""  # of the tables it was parsed from (vecsim.inputs.files.content_digest)
 
     @property
@@ -405,6 +452,13 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
     _positive(source, "gyro.rate_hz", gyro["rate_hz"])
     for key, value in sections["noise"].items():
         _positive(source, f"noise.{key}", value, allow_zero=True)
+    for key, value in sections["uncertainty"].items():
+        _positive(source, f"uncertainty.{key}", value, allow_zero=True)
+        if value > UNCERTAINTY_LIMIT:
+            raise ManifestError(
+                f"{source}: uncertainty.{key} {value!r} is above {UNCERTAINTY_LIMIT}: a relative error or "
+                "an angle (rad) or a length (m) that large is no longer a small deviation from the manifest"
+            )
 
     sim = sections["simulation"]
     for key in ("dt", "slot_duration", "rate_limit"):
@@ -440,6 +494,8 @@ def parse_manifest(data: dict, source: str = "<manifest>") -> Manifest:
         gyro=Gyro(**gyro),
         noise=Noise(**sections["noise"]),
         simulation=Simulation(**sim),
+        uncertainty=Uncertainty(**sections["uncertainty"]),
+        bus=composite([bus], name="bus"),
         digest=content_digest(data),
     )
 

@@ -24,8 +24,9 @@ import torch
 def thruster_torque(torque_matrix: torch.Tensor, output: torch.Tensor) -> torch.Tensor:
     """Body torque (*S, 3) N m from thruster outputs (*S, N) in [0, 1]: ``A v`` (paper Eq. 7).
 
-    ``torque_matrix`` is (3, N) N m at full output. Written as a product and a sum over N (not a
-    matmul) so that every spacecraft's result is bit-identical whatever the batch size.
+    ``torque_matrix`` is (3, N) N m at full output, or per spacecraft (*S, 3, N). Written as a
+    product and a sum over N (not a matmul) so that every spacecraft's result is bit-identical
+    whatever the batch size.
     """
     return (output[..., None, :] * torque_matrix).sum(-1)
 
@@ -154,7 +155,7 @@ def apply_2x2(
 
 
 def wheel_axial_rate(wheel_axes: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:
-    """Body rate about each wheel axis (*S, M) rad/s; wheel_axes (M, 3), omega (*S, 3)."""
+    """Body rate about each wheel axis (*S, M) rad/s; wheel_axes (M, 3) or (*S, M, 3), omega (*S, 3)."""
     return (omega[..., None, :] * wheel_axes).sum(-1)
 
 

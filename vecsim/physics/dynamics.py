@@ -117,7 +117,7 @@ class Plant:
     pwm_period: float  # s
     valve_time_constant: float  # s
     min_on_time: float  # s
-    wheel_axes: torch.Tensor  # (M, 3) unit vectors
+    wheel_axes: torch.Tensor  # (M, 3) unit vectors, or per spacecraft (*S, M, 3)
     rotor_inertia: float  # kg m^2
     supply_voltage: float  # V
     motor: MotorDiscretisation
@@ -136,7 +136,7 @@ class Plant:
 
     @property
     def n_wheels(self) -> int:
-        return self.wheel_axes.shape[0]
+        return self.wheel_axes.shape[-2]
 
     @property
     def layout(self) -> ActionLayout:
@@ -154,22 +154,28 @@ class Plant:
         realisation: Realisation,
         dt: float | None = None,
         com: torch.Tensor | None = None,
+        thruster_matrix: torch.Tensor | None = None,
+        wheel_axes: torch.Tensor | None = None,
     ) -> Plant:
         """A plant for spacecraft of locked-wheel ``inertia`` (*S, 3, 3) about their centres of
         mass ``com`` (*S, 3) m in structural axes, which thrusters given by position need (their
-        torque is (position - com) x force); dtype and device follow ``inertia``."""
+        torque is (position - com) x force); dtype and device follow ``inertia``. A spacecraft as
+        built (``vecsim.physics.hardware``) gives its own ``thruster_matrix`` (*S, 3, N) N m and
+        ``wheel_axes`` (*S, M, 3) in place of the manifest's."""
         dtype, device = inertia.dtype, inertia.device
         wheels, thr, mtq = manifest.wheels, manifest.thrusters, manifest.magnetorquers
         dt = manifest.simulation.dt if dt is None else dt
         if not 0.0 < dt <= 1.0 / thr.pwm_frequency:
             raise ValueError(f"dt must be in (0, PWM period {1.0 / thr.pwm_frequency} s], got {dt}")
-        axes = torch.as_tensor(wheels.axes, dtype=dtype, device=device)
-        spin = wheels.rotor_inertia * (axes.T @ axes)
+        axes = torch.as_tensor(wheels.axes, dtype=dtype, device=device) if wheel_axes is None else wheel_axes
+        spin = wheels.rotor_inertia * (axes.transpose(-1, -2) @ axes)
+        if thruster_matrix is None:
+            thruster_matrix = thruster_torques(thr, com, dtype, device)
         return cls(
             inertia=inertia,
             inertia_eff_inv=torch.linalg.inv(inertia - spin),
             realisation=realisation,
-            thruster_matrix=thruster_torques(thr, com, dtype, device),
+            thruster_matrix=thruster_matrix,
             pwm_period=1.0 / thr.pwm_frequency,
             valve_time_constant=thr.valve_time_constant,
             min_on_time=thr.min_on_time,

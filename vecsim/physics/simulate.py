@@ -33,6 +33,7 @@ from vecsim.inputs.files import replacing, write_figure
 from vecsim.inputs.manifest import Manifest, ManifestError, load_manifest
 from vecsim.inputs.sequence import Sequence, SequenceError, load_sequence
 from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.hardware import Spacecraft, gyro_reading, plant_as_built
 from vecsim.physics.noise import draw_realisation, measure_rates
 from vecsim.physics.rollout import gyro_period_steps, run_sequence
 
@@ -47,23 +48,35 @@ def simulate(
     omega0: np.ndarray | None = None,
     dtype=torch.float64,
     device=None,
+    spacecraft: Spacecraft | None = None,
 ) -> dict:
     """Simulate ``realisations`` noisy copies of configuration ``stage``; return numpy arrays.
 
     ``omega0`` (3,) rad/s replaces the drawn initial rate when given. With ``noise=False`` every
-    realisation is the nominal spacecraft and the gyro is perfect.
+    realisation is the nominal spacecraft and the gyro is perfect. ``spacecraft``
+    (``vecsim.physics.hardware.draw_spacecraft``, batch (realisations,)) gives each realisation's
+    hardware as built in place of the manifest's and of its drawn output errors; ``seed`` then
+    draws only what changes between recordings.
     """
     config = manifest.configuration(stage)
     generator = torch.Generator().manual_seed(seed) if noise else None
     realisation = draw_realisation(manifest, (realisations,), generator, dtype=dtype, device=device)
-    plant = Plant.of_configurations(manifest, [config], realisation, (realisations,), 0, dtype, device)
+    if spacecraft is None:
+        plant = Plant.of_configurations(manifest, [config], realisation, (realisations,), 0, dtype, device)
+    else:
+        if spacecraft.gyro_error.shape[:-2] != (realisations,):
+            held = tuple(spacecraft.gyro_error.shape[:-2])
+            raise ValueError(f"spacecraft holds {held} spacecraft, not ({realisations},)")
+        plant = plant_as_built(manifest, config, spacecraft, realisation)
+        realisation = plant.realisation
     rate0 = realisation.omega0 if omega0 is None else torch.as_tensor(omega0, dtype=dtype, device=device)
     state = initial_state(plant, rate0)
     actions = torch.as_tensor(sequence.actions, dtype=dtype, device=device)
     _, t, samples, usage = run_sequence(
         plant, state, actions, sequence.durations, gyro_period_steps(manifest)
     )
-    measured = measure_rates(samples.omega, realisation.gyro_bias, manifest.gyro.noise_sigma, generator)
+    read = samples.omega if spacecraft is None else gyro_reading(samples.omega, spacecraft)
+    measured = measure_rates(read, realisation.gyro_bias, manifest.gyro.noise_sigma, generator)
     arrays = {
         "t": t,
         "omega_measured": measured,

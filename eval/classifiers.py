@@ -1,7 +1,8 @@
 """Sequence x classifier: identification accuracy of soft-DTW, least squares and likelihood.
 
     python -m eval.classifiers --runs runs/default runs/prbs-10 ... [--noise 1,2,4]
-        [--vary both|sensor|actuation] [--series 10] [--methods softdtw,lsq,likelihood] [--seed 0]
+        [--vary both|sensor|actuation] [--series 10] [--methods softdtw,lsq,likelihood,marginal]
+        [--seed 0] [--assume-noise]
         [--uncertainty 0,0.5,1,2,4 [--plot accuracy.png]] [--paired] [--json]
 
 Every folder is a training run or a folder of ``eval.excite`` (config.json, best_sequence.json,
@@ -10,8 +11,9 @@ configuration, ``--series`` noisy spacecraft each, with the noise that ``--vary`
 sensor's, the actuation's, or both, the default) multiplied by each ``--noise`` factor, and every
 response is classified by each method: ``softdtw``, the folder's classifier (calibrated at 1x);
 ``lsq``, the least-squares inertia estimate (``vecsim.identification.least_squares``);
-``likelihood``, the multiple-model likelihood (``vecsim.identification.likelihood``). The
-classical methods assume the manifest's 1x noise too.
+``likelihood``, the multiple-model likelihood (``vecsim.identification.likelihood``);
+``marginal``, the same with the manifest's ``[uncertainty]`` integrated out. The model-based
+methods assume the manifest's 1x noise too (``--assume-noise``: each row's).
 
 ``--uncertainty`` draws the truth outside the model: at each multiplier of the manifest's
 ``[uncertainty]`` section, the same ``--series`` spacecraft (``vecsim.physics.hardware``) with
@@ -66,6 +68,7 @@ HARDWARE_SEED = 7919  # added to --seed for the spacecraft's hardware, apart fro
 def compare(
     folder: Path, noise: list[float], series: int, methods: list[str], seed: int, vary: str = "both",
     label: str | None = None, paired: bool = False, uncertainty: list[float] | None = None,
+    assume_noise: bool = False,
 ) -> list[dict]:  # fmt: skip
     """The rows (``COLUMNS``) of one folder, with the noise ``vary`` names multiplied; ``label``
     names its sequence in the rows (default: the folder's name). ``paired``: each row also
@@ -73,12 +76,15 @@ def compare(
     ``uncertainty``: multipliers of the manifest's ``[uncertainty]``; each level simulates the same
     ``series`` spacecraft (``vecsim.physics.hardware``), each keeping its hardware through the
     configurations, with deviations of that size (row "uncertainty"); None: every recording draws
-    its own output errors and the hardware is the manifest's (row "uncertainty" None)."""
+    its own output errors and the hardware is the manifest's (row "uncertainty" None).
+    ``assume_noise``: the model-based methods assume each level's noise (the manifest's times it),
+    not the manifest's own; the soft-DTW classifier stays as it was calibrated."""
     run = load_run(folder)
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
     candidates = [manifest.configuration(s) for s in stages]
     identifiers = {m: build_method(m, classifier, manifest, sequence, candidates) for m in methods}
+    told = {}  # the model-based methods told a level's noise, by noise multiplier
     levels = [(u, k) for u in (uncertainty or [None]) for k in noise]
     counts = {(m, *level): [0, 0, 0, 0] for m in methods for level in levels}  # nearest, total, right, wrong
     hits = {key: [] for key in counts}  # per response, in one order for every method
@@ -88,6 +94,9 @@ def compare(
             manifest, sensor=k if vary != "actuation" else 1.0, actuation=k if vary != "sensor" else 1.0
         )
         craft = None if u is None else draw_spacecraft(noisy, series, seed + HARDWARE_SEED, u)
+        if assume_noise and k not in told:
+            told[k] = {m: build_method(m, classifier, noisy, sequence, candidates) for m in methods}
+        used = told[k] if assume_noise else identifiers
         for index, stage in enumerate(stages):
             out = simulate(
                 noisy, stage, sequence, realisations=series, seed=seed + 1000 * index, spacecraft=craft
@@ -95,7 +104,7 @@ def compare(
             if k == 1.0 and u == (uncertainty or [None])[0]:
                 usage.append((out["thruster_on_time"].sum(-1).mean(), out["wheel_energy"].sum(-1).mean()))
             t, rates = out["t"], out["omega_measured"]
-            for name, method in identifiers.items():
+            for name, method in used.items():
                 results = method.identify(t, rates, out["wheel_speed"])
                 tally = counts[(name, u, k)]
                 for r in results:
@@ -166,6 +175,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot", type=output_file(".png", ".pdf", ".svg"), default=None,
         help="also draw the nearest configuration's accuracy against --uncertainty, a line per method "
         "and a panel per sequence and noise (needs two --uncertainty values or more)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--assume-noise", action="store_true",
+        help="the model-based methods (lsq, likelihood, marginal) assume each row's noise, the manifest's "
+        "times --noise, with their open sets at its quantile (default: the manifest's own noise; the "
+        "soft-DTW classifier stays as calibrated, at 1x)",
     )  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --plot file")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
@@ -238,6 +253,7 @@ def main(argv=None) -> int:
                 label,
                 args.paired,
                 args.uncertainty,
+                args.assume_noise,
             )
         ]
         if args.plot is not None:

@@ -1,6 +1,7 @@
 """Identify a deployer's configuration from gyro telemetry recorded while a sequence was fired.
 
-    python -m eval.identify classify --run DIR --telemetry FILE [--method softdtw|lsq|likelihood] [--json]
+    python -m eval.identify classify --run DIR --telemetry FILE [--method softdtw|lsq|likelihood|marginal]
+        [--json]
     python -m eval.identify classify --classifier classifier.pt --telemetry FILE [--json]
     python -m eval.identify fit --telemetry A.csv B.csv ... --labels NAME_A NAME_B ... --out classifier.pt
 
@@ -23,7 +24,10 @@ distance, "unknown" beyond the chi-square quantile ``1 - --alpha``, and the esti
 likelihood`` (``vecsim.identification.likelihood``) simulates every configuration under the sequence, with the
 response changes of each actuation error and of the initial rate, and answers the most likely
 given the gyro noise, "unknown" when even its chi-square statistic is beyond the quantile
-``1 - --alpha``; it needs no wheel speeds.
+``1 - --alpha``; it needs no wheel speeds. ``--method marginal`` is the same likelihood with the
+hardware deviations of the manifest's ``[uncertainty]`` section (bus inertia and centre of mass,
+thruster and wheel tilts, gyro scale and misalignment) integrated out at their stated size: the
+method for a spacecraft that does not match its manifest exactly.
 
 ``fit`` builds a classifier from recorded, labelled responses alone (the paper's telemetry case,
 where the sequence cannot be changed): one barycenter per label, and the open-set threshold from
@@ -246,7 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--method", choices=METHODS, default="softdtw",
         help="softdtw: the soft-DTW barycenter classifier (default); lsq: least-squares inertia "
         "estimate and the nearest configuration in Mahalanobis distance (needs wheel speeds); "
-        "likelihood: the configuration whose simulated response is the most likely (multiple models)",
+        "likelihood: the configuration whose simulated response is the most likely (multiple models); "
+        "marginal: the same with the manifest's [uncertainty] (the hardware it does not know) integrated "
+        "out",
     )  # fmt: skip
     p.add_argument(
         "--alpha", type=bounded_float(0.5), default=1e-3,

@@ -2,11 +2,13 @@
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from tests.helpers import SEQUENCE, noiseless
 from vecsim.identification.likelihood import classify_by_likelihood, perturbations
 from vecsim.inputs.manifest import load_manifest
 from vecsim.inputs.sequence import load_sequence
+from vecsim.physics.hardware import draw_spacecraft
 from vecsim.physics.simulate import simulate
 
 
@@ -44,3 +46,28 @@ def test_telemetry_of_another_length_is_refused(deployer):
     out = simulate(deployer, 0, sequence, realisations=1, seed=0)
     with pytest.raises(ValueError, match="not the telemetry of this sequence"):
         classify_by_likelihood(deployer, sequence, out["t"][:-5], out["omega_measured"][:, :-5])
+
+
+def test_the_marginal_statistic_is_chi_square_on_hardware_the_manifest_does_not_know():
+    """Spacecraft drawn at the manifest's stated [uncertainty]: the likelihood that assumes the
+    hardware exact finds the true configuration's statistic too large (some series beyond the
+    0.999 quantile, so "unknown"); the one that integrates the deviations out (``marginal``) finds
+    it chi-square again, and every series is still its own configuration."""
+    manifest = load_manifest("deployer6")
+    sequence = load_sequence(SEQUENCE, manifest)
+    ratios = {0.0: [], 1.0: []}
+    for stage in (0, 3, 6):
+        craft = draw_spacecraft(manifest, 6, seed=10 + stage, uncertainty=1.0)
+        out = simulate(manifest, stage, sequence, realisations=6, seed=40 + stage, spacecraft=craft)
+        name = manifest.configurations[stage].name
+        for assumed in ratios:
+            results = classify_by_likelihood(
+                manifest, sequence, out["t"], out["omega_measured"], uncertainty=assumed
+            )
+            if assumed:
+                assert [r["nearest"] for r in results] == [name] * 6
+            ratios[assumed] += [r["distances"][name] / (3 * (len(out["t"]) - 1)) for r in results]
+    dims = 3 * (len(out["t"]) - 1)
+    quantile = chi2.ppf(0.999, dims) / dims
+    assert max(ratios[0.0]) > quantile
+    assert 0.95 < np.mean(ratios[1.0]) < 1.05 and max(ratios[1.0]) < quantile, ratios[1.0]

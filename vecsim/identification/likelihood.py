@@ -31,6 +31,7 @@ from scipy.stats import chi2
 from vecsim.inputs.manifest import Manifest
 from vecsim.inputs.sequence import Sequence
 from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.hardware import exact_spacecraft, plant_as_built
 from vecsim.physics.noise import draw_realisation
 from vecsim.physics.rollout import check_gyro_times, gyro_period_steps, run_sequence
 
@@ -57,43 +58,99 @@ def perturbations(manifest: Manifest) -> list[tuple[str, int, float]]:
     return out + [("omega0", i, start) for i in range(3) if start > 0]
 
 
+def hardware_moves(manifest: Manifest, uncertainty: float) -> list[tuple[str, tuple, float]]:
+    """(``vecsim.physics.hardware.Spacecraft`` field, the entries it moves, 1-sigma) of every
+    deviation of the manifest's ``[uncertainty]`` times ``uncertainty`` that moves the dynamics:
+    each moment and product of the bus's inertia, each axis of its centre of mass, each thruster's
+    tilt (and position, by position) and each wheel axis's tilt about the axes across it. A
+    rotation about a couple's or a wheel's own axis moves nothing and is left out; the gyro's
+    scale and misalignment move the reading, not the dynamics (``residual_model``)."""
+    if uncertainty == 0.0:
+        return []
+    known, bus, k = manifest.uncertainty, manifest.bus.inertia, uncertainty
+    out = [("bus_inertia_error", ((i, i),), k * known.bus_inertia_sigma * bus[i, i]) for i in range(3)]
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        product = k * known.bus_product_sigma * math.sqrt(bus[i, i] * bus[j, j])
+        out.append(("bus_inertia_error", ((i, j), (j, i)), product))
+    out += [("bus_com_offset", ((i,),), k * known.bus_com_sigma) for i in range(3)]
+    thr = manifest.thrusters
+    directions = thr.torque.T if thr.torque is not None else thr.forces  # (N, 3): what a tilt turns
+    tilts = (("thruster_rotation", directions, known.thruster_tilt_sigma),
+             ("wheel_rotation", manifest.wheels.axes, known.wheel_axis_sigma))  # fmt: skip
+    for field, vectors, sigma in tilts:
+        for n, vector in enumerate(vectors):
+            unit = vector / np.linalg.norm(vector)
+            out += [(field, ((n, i),), k * sigma) for i in range(3) if abs(unit[i]) < 1.0 - 1e-12]
+    if thr.torque is None:
+        sigma = k * known.thruster_position_sigma
+        out += [("thruster_position_offset", ((n, i),), sigma) for n in range(thr.count) for i in range(3)]
+    return [move for move in out if move[2] > 0]
+
+
 def simulated_responses(
     manifest: Manifest, actions: torch.Tensor, durations, configurations, omega0: torch.Tensor,
-    min_on_smoothing: float = 0.0,
+    min_on_smoothing: float = 0.0, uncertainty: float = 0.0,
 ):  # fmt: skip
     """Body rates (R, C, 1 + P, T, 3) rad/s relative to the first sample: for each of R initial rates
     omega0 (R, 3) and C configurations, the nominal response to ``actions`` (S, A) over slots of
-    ``durations`` (S,) s, then one per ``perturbations``; and the usage of the same spacecraft
-    (``vecsim.physics.rollout.run_sequence``). Differentiable in ``actions``; ``min_on_smoothing`` > 0
-    takes the thrusters' minimum on-time through its smooth surrogate (``agents.design``)."""
-    moves = perturbations(manifest)
-    R, C, V = len(omega0), len(configurations), 1 + len(moves)
+    ``durations`` (S,) s, then one per ``perturbations`` (the initial rate's last), with one per
+    ``hardware_moves(manifest, uncertainty)`` before the initial rate's; and the usage of the same
+    spacecraft (``vecsim.physics.rollout.run_sequence``). Differentiable in ``actions``;
+    ``min_on_smoothing`` > 0 takes the thrusters' minimum on-time through its smooth surrogate
+    (``agents.design``)."""
+    moves, hardware = perturbations(manifest), hardware_moves(manifest, uncertainty)
+    R, C, V = len(omega0), len(configurations), 1 + len(moves) + len(hardware)
     shape = (R, C, V)
     nominal = draw_realisation(manifest, shape, None)
     fields = {f.name: getattr(nominal, f.name).clone() for f in dataclasses.fields(nominal)}
     fields["omega0"] = (
         torch.as_tensor(omega0, dtype=torch.float64)[:, None, None, :].expand(shape + (3,)).clone()
     )
-    for v, (field, index, sigma) in enumerate(moves, start=1):
-        fields[field][:, :, v, index] += sigma
+    starts = [move for move in moves if move[0] == "omega0"]
+    columns = [move for move in moves if move[0] != "omega0"]
+    order = columns + [None] * len(hardware) + starts  # the initial rate's last (residual_model)
+    for v, move in enumerate(order, start=1):
+        if move is not None:
+            field, index, sigma = move
+            fields[field][:, :, v, index] += sigma
     realisation = dataclasses.replace(nominal, **fields)
-    plant = dataclasses.replace(
-        Plant.of_configurations(manifest, configurations, realisation, shape, axis=1),
-        min_on_smoothing=min_on_smoothing,
-    )
+    if hardware:
+        craft = exact_spacecraft(manifest, shape, realisation)
+        for v, (field, entries, sigma) in enumerate(hardware, start=1 + len(columns)):
+            for entry in entries:
+                getattr(craft, field)[(slice(None), slice(None), v, *entry)] += sigma
+        plant = plant_as_built(manifest, configurations, craft, realisation, axis=1)
+    else:
+        plant = Plant.of_configurations(manifest, configurations, realisation, shape, axis=1)
+    plant = dataclasses.replace(plant, min_on_smoothing=min_on_smoothing)
     state = initial_state(plant, realisation.omega0)
     actions = torch.as_tensor(actions, dtype=torch.float64)
     _, _, samples, usage = run_sequence(plant, state, actions, durations, gyro_period_steps(manifest))
     return samples.omega - samples.omega[..., :1, :], usage
 
 
-def residual_model(manifest: Manifest, responses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, float]:
+def residual_model(
+    manifest: Manifest, responses: torch.Tensor, uncertainty: float = 0.0
+) -> tuple[torch.Tensor, torch.Tensor, float]:
     """From ``simulated_responses``' rates (..., 1 + P, T, 3): the nominal response over samples
     1..T-1 (..., L), L = 3 (T - 1), and the factor D (..., L, P') of its error covariance: a
-    measured response r ~ N(nominal, sigma^2 I + D D^T) to first order, sigma^2 the third value."""
+    measured response r ~ N(nominal, sigma^2 I + D D^T) to first order, sigma^2 the third value.
+    ``uncertainty`` (as given to ``simulated_responses``) adds the gyro's scale and misalignment:
+    a reading (E + G) w moves by G_ij times the nominal response's axis j, on axis i."""
     responses = responses[..., 1:, :]
     nominal = responses[..., 0, :, :].flatten(-2)
     D = (responses[..., 1:, :, :] - responses[..., :1, :, :]).flatten(-2).transpose(-1, -2)
+    known = manifest.uncertainty
+    reading = [(i, j, uncertainty * (known.gyro_scale_sigma if i == j else known.gyro_misalignment_sigma))
+               for i in range(3) for j in range(3)]  # fmt: skip
+    reading = [(i, j, s) for i, j, s in reading if s > 0]
+    if reading:  # before the initial rate's columns, which stay last
+        rates = responses[..., 0, :, :]  # (..., T - 1, 3)
+        gyro = torch.zeros(rates.shape + (len(reading),), dtype=rates.dtype, device=rates.device)
+        for c, (i, j, s) in enumerate(reading):
+            gyro[..., i, c] = s * rates[..., j]
+        start = -3 if any(move[0] == "omega0" for move in perturbations(manifest)) else D.shape[-1]
+        D = torch.cat([D[..., :start], gyro.flatten(-3, -2), D[..., start:]], -1)
     sigma, bias = manifest.gyro.noise_sigma, manifest.gyro.bias_sigma
     dims = nominal.shape[-1]
     if sigma > 0:
@@ -120,12 +177,13 @@ def whitened(residual: torch.Tensor, D: torch.Tensor, noise: float) -> tuple[tor
 
 def classify_by_likelihood(
     manifest: Manifest, sequence: Sequence, t: np.ndarray, rates: np.ndarray, alpha: float = 1e-3,
-    configurations=None,
+    configurations=None, uncertainty: float = 0.0,
 ) -> list[dict]:  # fmt: skip
     """Per telemetry series (rates (R, T, 3) rad/s at the manifest's gyro rate, t (T,) s from 0):
     the most likely configuration, "unknown" when its chi-square statistic is beyond the quantile
     1 - ``alpha``, the statistic and log-likelihood of every candidate (default: every
-    configuration of the manifest)."""
+    configuration of the manifest). ``uncertainty`` > 0 integrates out the manifest's
+    ``[uncertainty]`` deviations times it too, linearised as the output errors are."""
     configurations = list(manifest.configurations if configurations is None else configurations)
     names = [c.name for c in configurations]
     period = 1.0 / manifest.gyro.rate_hz
@@ -133,15 +191,16 @@ def classify_by_likelihood(
     rates = torch.as_tensor(rates, dtype=torch.float64)
     with torch.no_grad():
         responses, _ = simulated_responses(
-            manifest, sequence.actions, sequence.durations, configurations, rates[:, 0]
-        )  # (R, C, V, T', 3)
+            manifest, sequence.actions, sequence.durations, configurations, rates[:, 0],
+            uncertainty=uncertainty,
+        )  # (R, C, V, T', 3)  # fmt: skip
     if responses.shape[-2] != rates.shape[-2]:
         raise ValueError(
             f"the sequence gives {responses.shape[-2]} gyro samples at {manifest.gyro.rate_hz:g} Hz, the "
             f"telemetry {rates.shape[-2]}: not the telemetry of this sequence"
         )
     measured = (rates - rates[:, :1])[:, None, 1:].flatten(-2)  # (R, 1, L): sample 0 is relative to itself
-    nominal, D, noise = residual_model(manifest, responses)  # (R, C, L), (R, C, L, P)
+    nominal, D, noise = residual_model(manifest, responses, uncertainty)  # (R, C, L), (R, C, L, P)
     dims = nominal.shape[-1]
     quad, logdet = whitened(measured - nominal, D, noise)
     loglik = -0.5 * (quad + logdet + dims * math.log(2 * math.pi))  # (R, C)

@@ -1,4 +1,4 @@
-"""The three identification methods behind one interface: built for a manifest's candidate
+"""The identification methods behind one interface: built for a manifest's candidate
 configurations and a sequence, each answers ``identify(t, rates, wheel_speed)`` with one dict per
 telemetry series: ``configuration`` (a name, or "unknown" beyond the method's open-set threshold),
 ``nearest``, ``distances`` (the method's ``measure`` to each candidate), ``threshold`` and ``known``,
@@ -11,7 +11,11 @@ and what else the method knows (least squares: the inertia estimate with its 1-s
   needs the wheel speeds.
 - ``likelihood``: every candidate simulated under the sequence with the response changes of each
   actuation error (``vecsim.identification.likelihood``), the most likely one, threshold the
-  chi-square quantile 1 - alpha.
+  chi-square quantile 1 - alpha; assumes the hardware is the manifest's.
+- ``marginal``: the same likelihood with the hardware deviations of the manifest's
+  ``[uncertainty]`` (bus inertia and centre of mass, thruster and wheel tilts, gyro scale and
+  misalignment) integrated out at their stated size, linearised as the actuation errors are: the
+  configurations compared by their evidence, not by a model that assumes the hardware exact.
 """
 
 from __future__ import annotations
@@ -74,15 +78,22 @@ class LeastSquares(_Classical):
 
 class Likelihood(_Classical):
     name, measure, needs_wheel_speeds = "likelihood", "chi-square", False
+    uncertainty = 0.0  # of the manifest's [uncertainty] it integrates out
 
     def identify(self, t: np.ndarray, rates: np.ndarray, wheel_speed=None, source: str = "") -> list[dict]:
         """Per series of rates (R, T, 3) rad/s at the manifest's gyro rate, times t (T,) s from 0."""
         return classify_by_likelihood(
-            self.manifest, self.sequence, t, rates, alpha=self.alpha, configurations=self.configurations
-        )
+            self.manifest, self.sequence, t, rates, alpha=self.alpha, configurations=self.configurations,
+            uncertainty=self.uncertainty,
+        )  # fmt: skip
 
 
-METHODS = {method.name: method for method in (SoftDTW, LeastSquares, Likelihood)}
+class Marginal(Likelihood):
+    name = "marginal"
+    uncertainty = 1.0
+
+
+METHODS = {method.name: method for method in (SoftDTW, LeastSquares, Likelihood, Marginal)}
 
 
 def build_method(

@@ -109,6 +109,19 @@ def draw_spacecraft(
     return Spacecraft(**{k: v.to(dtype=dtype, device=device) for k, v in draws.items()})
 
 
+def exact_spacecraft(manifest: Manifest, shape: tuple, realisation: Realisation) -> Spacecraft:
+    """Spacecraft of batch ``shape`` built as the manifest says, with ``realisation``'s output
+    errors: the point that ``vecsim.identification.likelihood`` moves one deviation at a time."""
+    like = dict(dtype=realisation.omega0.dtype, device=realisation.omega0.device)
+    n, m = manifest.n_thrusters, manifest.n_wheels
+    zeros = {"bus_inertia_error": (3, 3), "bus_com_offset": (3,), "thruster_rotation": (n, 3),
+             "thruster_position_offset": (n, 3), "gyro_error": (3, 3), "wheel_rotation": (m, 3)}  # fmt: skip
+    kept = {
+        k: getattr(realisation, k).clone() for k in ("thruster_scale", "wheel_voltage_scale", "dipole_scale")
+    }
+    return Spacecraft(**kept, **{k: torch.zeros(tuple(shape) + size, **like) for k, size in zeros.items()})
+
+
 def gyro_error(unit: torch.Tensor, scale_sigma: float, misalignment_sigma: float) -> torch.Tensor:
     """(*S, 3, 3) from standard normal draws ``unit``: scale errors on the diagonal, misalignment
     off it."""
@@ -161,12 +174,26 @@ def thrusters_as_built(manifest: Manifest, com: torch.Tensor, craft: Spacecraft)
     return cross(arms, forces).transpose(-1, -2)
 
 
+def craft_at(craft: Spacecraft, axis: int, index: int) -> Spacecraft:
+    """The spacecraft at ``index`` of batch axis ``axis``."""
+    return Spacecraft(
+        **{f.name: getattr(craft, f.name).select(axis, index) for f in dataclasses.fields(craft)}
+    )
+
+
 def plant_as_built(
-    manifest: Manifest, config: Configuration, craft: Spacecraft, realisation: Realisation
+    manifest: Manifest, configurations, craft: Spacecraft, realisation: Realisation, axis: int = 0
 ) -> Plant:
-    """The plant of ``craft``'s spacecraft (batch *S) in configuration ``config``, with
-    ``realisation``'s per-recording draws and ``craft``'s output errors in place of its own."""
-    inertia, com = massprops_as_built(config, manifest, craft)
+    """The plant of ``craft``'s spacecraft (batch *S) whose batch axis ``axis`` runs over
+    ``configurations`` (one may stand for every index of it, as in ``Plant.of_configurations``),
+    with ``realisation``'s per-recording draws and ``craft``'s output errors in place of its own."""
+    if len(configurations) == 1:
+        inertia, com = massprops_as_built(configurations[0], manifest, craft)
+    else:
+        parts = [
+            massprops_as_built(c, manifest, craft_at(craft, axis, k)) for k, c in enumerate(configurations)
+        ]
+        inertia, com = (torch.stack([p[part] for p in parts], dim=axis) for part in (0, 1))
     like = dict(dtype=inertia.dtype, device=inertia.device)
     axes = torch.as_tensor(manifest.wheels.axes, **like).expand_as(craft.wheel_rotation)
     kept = {k: getattr(craft, k) for k in ("thruster_scale", "wheel_voltage_scale", "dipole_scale")}

@@ -67,7 +67,7 @@ def simulate(
         if spacecraft.gyro_error.shape[:-2] != (realisations,):
             held = tuple(spacecraft.gyro_error.shape[:-2])
             raise ValueError(f"spacecraft holds {held} spacecraft, not ({realisations},)")
-        plant = plant_as_built(manifest, config, spacecraft, realisation)
+        plant = plant_as_built(manifest, [config], spacecraft, realisation)
         realisation = plant.realisation
     rate0 = realisation.omega0 if omega0 is None else torch.as_tensor(omega0, dtype=dtype, device=device)
     state = initial_state(plant, rate0)

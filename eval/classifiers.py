@@ -40,7 +40,7 @@ import numpy as np
 
 from agents.run_folder import RunError, load_run
 from eval.robustness import mcnemar, wilson
-from vecsim.identification.methods import METHODS, build_method
+from vecsim.identification.methods import HARDWARE_SEED, METHODS, build_method
 from vecsim.inputs.cli import (
     UsageError,
     bounded_int,
@@ -62,7 +62,6 @@ VARIED = ("both", "sensor", "actuation")
 COLUMNS = ["sequence", "method", "vary", "noise", "uncertainty", "responses", "correct", "accuracy",
            "ci_low", "ci_high", "right", "wrong", "unknown", "slots", "thruster_on_time_s",
            "wheel_energy_j"]  # fmt: skip
-HARDWARE_SEED = 7919  # added to --seed for the spacecraft's hardware, apart from every recording's seed
 
 
 def compare(

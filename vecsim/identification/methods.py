@@ -12,6 +12,10 @@ and what else the method knows (least squares: the inertia estimate with its 1-s
 - ``likelihood``: every candidate simulated under the sequence with the response changes of each
   actuation error (``vecsim.identification.likelihood``), the most likely one, threshold the
   chi-square quantile 1 - alpha; assumes the hardware is the manifest's.
+- ``softdtw-hw``: the soft-DTW barycenter classifier made again, with the same preprocessing, from
+  responses of spacecraft drawn with the manifest's ``[uncertainty]`` at its stated size (as many
+  per configuration as the classifier's calibration used, at least 20): what is hard to model,
+  learned from data.
 - ``marginal``: the same likelihood with the hardware deviations of the manifest's
   ``[uncertainty]`` (bus inertia and centre of mass, thruster and wheel tilts, gyro scale and
   misalignment) integrated out at their stated size, linearised as the actuation errors are: the
@@ -21,6 +25,7 @@ and what else the method knows (least squares: the inertia estimate with its 1-s
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from vecsim.identification.classifier import BarycenterClassifier
 from vecsim.identification.least_squares import classify_telemetry
@@ -29,6 +34,8 @@ from vecsim.identification.preprocessing import TelemetryError, telemetry_series
 from vecsim.inputs.manifest import Manifest
 from vecsim.inputs.massprops import Configuration
 from vecsim.inputs.sequence import Sequence
+from vecsim.physics.hardware import draw_spacecraft
+from vecsim.physics.simulate import simulate
 
 
 class SoftDTW:
@@ -44,6 +51,39 @@ class SoftDTW:
         """Per series of rates (R, T, 3) rad/s at times t (T,) s."""
         c = self.classifier
         return c.classify(telemetry_series(t, rates, c.duration, c.sample_hz, c.rate_scale, source))
+
+
+class LearnedUnderUncertainty(SoftDTW):
+    """``softdtw-hw`` (module docstring): barycenters and threshold from simulated responses of
+    spacecraft drawn with the manifest's ``[uncertainty]`` (``vecsim.physics.hardware``), the
+    threshold from as many held-out ones. ``seed``'s draws lie apart from those of any command's
+    seed below it (``eval.classifiers`` draws from its --seed up)."""
+
+    name = "softdtw-hw"
+
+    def __init__(
+        self, classifier: BarycenterClassifier, manifest: Manifest, sequence: Sequence, configurations: list,
+        seed: int = 2**30,
+    ):  # fmt: skip
+        per = max(20, int(classifier.calibration.get("realisations", 20)))
+        draws = {}
+        for part, offset in (("train", 0), ("held_out", 1)):
+            craft = draw_spacecraft(manifest, per, seed + HARDWARE_SEED + offset)
+            series = []
+            for k, config in enumerate(configurations):
+                out = simulate(
+                    manifest, config.stage, sequence, per, seed + 1000 * k + offset, spacecraft=craft
+                )
+                series.append(telemetry_series(out["t"], out["omega_measured"], classifier.duration,
+                                               classifier.sample_hz, classifier.rate_scale))  # fmt: skip
+            draws[part] = torch.cat(series)
+        labels = [c.name for c in configurations for _ in range(per)]
+        super().__init__(BarycenterClassifier.fit(
+            draws["train"], labels, gamma=classifier.gamma, sample_hz=classifier.sample_hz,
+            rate_scale=classifier.rate_scale, duration=classifier.duration, X_held_out=draws["held_out"],
+            y_held_out=labels, sequence=classifier.sequence,
+            calibration={**classifier.calibration, "realisations": per, "uncertainty": 1.0, "seed": seed},
+        ))  # fmt: skip
 
 
 class _Classical:
@@ -93,7 +133,10 @@ class Marginal(Likelihood):
     uncertainty = 1.0
 
 
-METHODS = {method.name: method for method in (SoftDTW, LeastSquares, Likelihood, Marginal)}
+METHODS = {
+    method.name: method for method in (SoftDTW, LeastSquares, Likelihood, Marginal, LearnedUnderUncertainty)
+}
+HARDWARE_SEED = 7919  # added to a seed for the spacecraft's hardware, apart from every recording's
 
 
 def build_method(
@@ -109,4 +152,6 @@ def build_method(
         raise ValueError(f"unknown identification method {name!r}; known: {', '.join(METHODS)}")
     if name == "softdtw":
         return SoftDTW(classifier)
+    if name == "softdtw-hw":
+        return LearnedUnderUncertainty(classifier, manifest, sequence, configurations)
     return METHODS[name](manifest, sequence, configurations, alpha)

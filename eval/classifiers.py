@@ -76,8 +76,9 @@ def compare(
     ``series`` spacecraft (``vecsim.physics.hardware``), each keeping its hardware through the
     configurations, with deviations of that size (row "uncertainty"); None: every recording draws
     its own output errors and the hardware is the manifest's (row "uncertainty" None).
-    ``assume_noise``: the model-based methods assume each level's noise (the manifest's times it),
-    not the manifest's own; the soft-DTW classifier stays as it was calibrated."""
+    ``assume_noise``: the methods built from the manifest assume each level's noise (the
+    manifest's times it), not the manifest's own; the run's soft-DTW classifier stays as it was
+    calibrated."""
     run = load_run(folder)
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
@@ -177,9 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument(
         "--assume-noise", action="store_true",
-        help="the model-based methods (lsq, likelihood, marginal) assume each row's noise, the manifest's "
-        "times --noise, with their open sets at its quantile (default: the manifest's own noise; the "
-        "soft-DTW classifier stays as calibrated, at 1x)",
+        help="the methods that are built from the manifest (lsq, likelihood, marginal, softdtw-hw) assume "
+        "each row's noise, the manifest's times --noise, their open sets with it (default: the "
+        "manifest's own noise; the run's soft-DTW classifier stays as calibrated, at 1x)",
     )  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --plot file")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")

@@ -45,6 +45,7 @@ from vecsim.inputs.cli import (
     UsageError,
     bounded_int,
     input_dir,
+    input_file,
     interrupted,
     number_list,
     output_file,
@@ -137,7 +138,12 @@ def compare(
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m eval.classifiers", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--runs", type=input_dir, nargs="+", required=True, help="run or excitation folders")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--runs", type=input_dir, nargs="+", help="run or excitation folders")
+    source.add_argument(
+        "--rows", type=input_file, default=None,
+        help="print (and --plot) the rows an earlier --json wrote, without measuring them again",
+    )  # fmt: skip
     parser.add_argument(
         "--noise", type=number_list(), default=[1.0, 2.0, 4.0],
         help="multipliers of the noise --vary names (default 1,2,4)",
@@ -219,6 +225,61 @@ def plot_uncertainty(rows: list[dict], path: Path) -> None:
     write_figure(fig, path)
 
 
+def measure(args, methods: list[str]) -> list[dict]:
+    """The rows of every ``--runs`` folder (``compare``)."""
+    if 1.0 not in args.noise:
+        raise UsageError("--noise must include 1 (the sequence's usage is measured there)")
+    resolved = [folder.resolve() for folder in args.runs]
+    twice = [args.runs[k] for k, folder in enumerate(resolved) if folder in resolved[:k]]
+    if twice:
+        raise UsageError(f"--runs: {twice[0]} is given twice (its rows would be counted twice)")
+    names = [folder.name for folder in args.runs]  # rows by the name, by the path where two share one
+    labels = [name if names.count(name) == 1 else str(folder) for name, folder in zip(names, args.runs)]
+    return [
+        row
+        for folder, label in zip(args.runs, labels)
+        for row in compare(
+            folder, args.noise, args.series, methods, args.seed, args.vary, label, args.paired,
+            args.uncertainty, args.assume_noise,
+        )
+    ]  # fmt: skip
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows an earlier ``--json`` printed, refused (UsageError) when they are not."""
+    try:
+        rows = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        raise UsageError(
+            f"--rows {path}: not the JSON of eval.classifiers --json ({type(err).__name__})"
+        ) from None
+    if (
+        not isinstance(rows, list)
+        or not rows
+        or not all(isinstance(r, dict) and set(COLUMNS) <= r.keys() for r in rows)
+    ):
+        raise UsageError(
+            f"--rows {path}: not the rows of eval.classifiers --json (each with {', '.join(COLUMNS)})"
+        )
+    return rows
+
+
+def print_table(rows: list[dict]) -> None:
+    """The rows as a Markdown table; an uncertainty column and the paired test where they hold them."""
+    hardware, paired = rows[0]["uncertainty"] is not None, "p_mcnemar" in rows[0]
+    against = f" only it / only {rows[0]['against']} (McNemar p) |" if paired else ""
+    print(f"| sequence | method | {rows[0]['vary']} noise |{' uncertainty |' * hardware} accuracy (95% CI) | "
+          f"right / wrong / unknown | slots | thruster s | wheel J |{against}")  # fmt: skip
+    print("| --- " * (8 + hardware + paired) + "|")
+    for r in rows:
+        level = f" {r['uncertainty']:g}x |" if hardware else ""
+        pair = f" {r['only_this']} / {r['only_against']} ({r['p_mcnemar']:.2g}) |" if paired else ""
+        print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x |{level} {r['accuracy']:.3f} "
+              f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['right']:.2f} / {r['wrong']:.2f} / "
+              f"{r['unknown']:.2f} | {r['slots']} | {r['thruster_on_time_s']:.1f} | "
+              f"{r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -228,35 +289,14 @@ def main(argv=None) -> int:
             raise UsageError(f"--methods: {unknown or methods} not among {', '.join(METHODS)}")
         if len(set(methods)) < len(methods):
             raise UsageError(f"--methods: {args.methods!r} names a method twice (it would be counted twice)")
-        if 1.0 not in args.noise:
-            raise UsageError("--noise must include 1 (the sequence's usage is measured there)")
         if args.plot is not None:
-            if len(args.uncertainty or []) < 2:
+            if args.rows is None and len(args.uncertainty or []) < 2:
                 raise UsageError("--plot draws accuracy against --uncertainty: give two values or more")
             replaceable(args.plot, args.overwrite, "--plot")
-        resolved = [folder.resolve() for folder in args.runs]
-        twice = [args.runs[k] for k, folder in enumerate(resolved) if folder in resolved[:k]]
-        if twice:
-            raise UsageError(f"--runs: {twice[0]} is given twice (its rows would be counted twice)")
-        names = [folder.name for folder in args.runs]  # rows by the name, by the path where two share one
-        labels = [name if names.count(name) == 1 else str(folder) for name, folder in zip(names, args.runs)]
-        rows = [
-            row
-            for folder, label in zip(args.runs, labels)
-            for row in compare(
-                folder,
-                args.noise,
-                args.series,
-                methods,
-                args.seed,
-                args.vary,
-                label,
-                args.paired,
-                args.uncertainty,
-                args.assume_noise,
-            )
-        ]
+        rows = measure(args, methods) if args.rows is None else read_rows(args.rows)
         if args.plot is not None:
+            if len({r["uncertainty"] for r in rows}) < 2:
+                raise UsageError(f"--plot: the rows of {args.rows} hold fewer than two --uncertainty values")
             writable_dir(args.plot.parent, "--plot")
             plot_uncertainty(rows, args.plot)
     except (RunError, UsageError, ValueError, OSError) as err:
@@ -266,20 +306,8 @@ def main(argv=None) -> int:
         return interrupted(None)
     if args.json:
         print(json.dumps(rows, indent=2))
-        return 0
-    noise = f"{args.vary} noise"
-    hardware = " uncertainty |" if args.uncertainty else ""
-    against = f" only it / only {methods[0]} (McNemar p) |" if args.paired else ""
-    print(f"| sequence | method | {noise} |{hardware} accuracy (95% CI) | right / wrong / unknown | slots | "
-          f"thruster s | wheel J |{against}")  # fmt: skip
-    print("| --- " * (8 + bool(hardware) + bool(against)) + "|")
-    for r in rows:
-        level = f" {r['uncertainty']:g}x |" if args.uncertainty else ""
-        pair = f" {r['only_this']} / {r['only_against']} ({r['p_mcnemar']:.2g}) |" if args.paired else ""
-        print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x |{level} {r['accuracy']:.3f} "
-              f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['right']:.2f} / {r['wrong']:.2f} / "
-              f"{r['unknown']:.2f} | {r['slots']} | {r['thruster_on_time_s']:.1f} | "
-              f"{r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
+    else:
+        print_table(rows)
     return 0
 
 

@@ -15,7 +15,7 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch
     assert main(["--runs", str(folder), "--series", "2", "--noise", "1,2", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert [(r["method"], r["noise"]) for r in rows] == [
-        (m, k) for m in ("softdtw", "lsq", "likelihood", "marginal") for k in (1.0, 2.0)
+        (m, k) for m in ("softdtw", "lsq", "likelihood", "marginal", "softdtw-hw") for k in (1.0, 2.0)
     ]
     for row in rows:
         assert list(row) == COLUMNS and row["responses"] == 2 * 3 and row["slots"] == 4
@@ -56,7 +56,10 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch
         assert 0.0 <= row["p_mcnemar"] <= 1.0 and row["only_this"] + row["only_against"] <= row["responses"]
     assert paired[0]["only_this"] == paired[0]["only_against"] == 0 and paired[0]["p_mcnemar"] == 1.0
     assert main(["--runs", str(folder), "--methods", "dtw"]) == 2
-    assert "--methods: ['dtw'] not among softdtw, lsq, likelihood, marginal" in capsys.readouterr().err
+    assert (
+        "--methods: ['dtw'] not among softdtw, lsq, likelihood, marginal, softdtw-hw"
+        in capsys.readouterr().err
+    )
     assert main(["--runs", str(folder), "--noise", "2"]) == 2
     assert "--noise must include 1" in capsys.readouterr().err
 
@@ -83,6 +86,15 @@ def test_uncertainty_levels_share_their_spacecraft_and_draw_a_figure(tmp_path, c
     assert figure.stat().st_size > 10_000
     assert main([*argv, "--uncertainty", "0,4", "--plot", str(figure)]) == 2
     assert f"--plot {figure} exists: give --overwrite to replace it" in capsys.readouterr().err
+    saved = tmp_path / "rows.json"  # the table and the figure again from the saved rows
+    saved.write_text(json.dumps(rows))
+    assert main(["--rows", str(saved), "--plot", str(tmp_path / "again.png")]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].startswith("| sequence | method | both noise | uncertainty |") and len(table) == 2 + len(
+        rows
+    )
+    assert "only it / only likelihood (McNemar p)" in table[0]
+    assert (tmp_path / "again.png").stat().st_size > 10_000
 
 
 def test_told_the_noise_the_likelihood_keeps_its_open_set(tmp_path, capsys):

@@ -1,8 +1,8 @@
 """Designing the actuation sequence by gradient, through the differentiable simulator.
 
     python -m agents.design --manifest deployer --scenario speed [--min-slots 1] [--max-slots 2]
-        [--budget-s T] [--init FILE] [--starts 3] [--iterations 40] [--realisations 6] [--seed 0]
-        --out runs/design
+        [--budget-s T] [--init FILE] [--starts 3] [--iterations 40] [--realisations 6]
+        [--distance softdtw|euclidean|likelihood [--uncertainty K]] [--seed 0] --out runs/design
 
 The policy PPO learns sees only the slot index, so what it learns is an open-loop sequence. This
 command optimises that sequence directly, as classical optimal input design does: for each slot
@@ -44,6 +44,7 @@ from vecsim.inputs.cli import (
     UsageError,
     bounded_int,
     interrupted,
+    multiplier,
     output_dir,
     positive_float,
     positive_int,
@@ -72,7 +73,7 @@ def design(args, folder: RunFolder) -> dict:
     init = None if args.init is None else initial_actions(args.init, manifest)
     torch.manual_seed(args.seed)
     problem = DesignProblem.build(
-        manifest, scenario, args.realisations, args.seed, args.smoothing, args.distance
+        manifest, scenario, args.realisations, args.seed, args.smoothing, args.distance, args.uncertainty
     )
     generator = torch.Generator().manual_seed(args.seed)
     candidates, rows = [], []
@@ -210,6 +211,12 @@ def build_parser() -> argparse.ArgumentParser:
         "uses (default), the time-aligned squared distance over the noisy realisations' spread, or "
         "the chi-square distance of the multiple-model likelihood (noise-free responses, the "
         "actuator errors and gyro noise in the covariance; --realisations then unused)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--uncertainty", type=multiplier, default=0.0,
+        help="with --distance likelihood: the hardware deviations of the manifest's [uncertainty] times "
+        "this in the objective's covariance too, so that the sequence separates the configurations "
+        "whatever the hardware (default 0: the hardware as the manifest says)",
     )  # fmt: skip
     parser.add_argument(
         "--smoothing", type=positive_float, default=0.005,

@@ -19,7 +19,9 @@ ratio of pair (i, j) is the chi-square distance that the multiple-model likeliho
 n_j)`` and its mirror, ``n_i`` the noise-free response of configuration i and ``C_j = sigma^2 I +
 D_j D_j^T`` the covariance of j's measured response, from the gyro noise and each actuator error
 source at its manifest 1-sigma (first order), so that a difference the thruster errors could also
-make counts for little.
+make counts for little; with ``uncertainty``, also from the hardware deviations of the manifest's
+``[uncertainty]`` times it (``vecsim.identification.likelihood.hardware_moves``), so that the
+sequence separates the configurations whatever the hardware.
 
 Switches: the thrusters' minimum on-time is a jump, so the gradient is taken through its smooth
 surrogate (``vecsim.physics.actuators.pwm_on_time`` with ``smoothing``: a duty below the threshold is led
@@ -40,6 +42,7 @@ from vecsim.inputs.action import ActionLayout
 from vecsim.inputs.manifest import Manifest
 from vecsim.inputs.scenario import Scenario, candidate_stages
 from vecsim.physics.dynamics import Plant, initial_state
+from vecsim.physics.hardware import check_uncertainty
 from vecsim.physics.noise import draw_realisation, measure_rates
 from vecsim.physics.rollout import gyro_period_steps, run_sequence
 from vecsim.softdtw.metric import cdist_soft_dtw_normalized
@@ -60,11 +63,12 @@ class DesignProblem:
     configurations: tuple = ()  # the C candidate configurations (``Manifest.configuration``)
     # between responses: "softdtw", "euclidean" (time-aligned, squared) or "likelihood" (chi-square)
     distance: str = "softdtw"
+    uncertainty: float = 0.0  # likelihood: of the manifest's [uncertainty], integrated out too
 
     @classmethod
     def build(
         cls, manifest: Manifest, scenario: Scenario, realisations: int, seed: int, smoothing: float,
-        distance: str = "softdtw",
+        distance: str = "softdtw", uncertainty: float = 0.0,
     ):  # fmt: skip
         stages = list(candidate_stages(scenario, manifest))
         configs = [manifest.configuration(s) for s in stages]
@@ -73,7 +77,22 @@ class DesignProblem:
         plant = dataclasses.replace(
             Plant.of_configurations(manifest, configs, realisation, shape, axis=0), min_on_smoothing=smoothing
         )
-        return cls(manifest, scenario, plant, realisations, seed + 1, smoothing, tuple(configs), distance)
+        check_uncertainty(manifest, uncertainty)
+        if uncertainty and distance != "likelihood":
+            raise ValueError(
+                "--uncertainty enters the objective through the likelihood: give --distance likelihood"
+            )
+        return cls(
+            manifest,
+            scenario,
+            plant,
+            realisations,
+            seed + 1,
+            smoothing,
+            tuple(configs),
+            distance,
+            uncertainty,
+        )
 
     def responses(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Classifier series (C, R, T, 3) of ``actions`` (K, A), and the usage: thruster on-time
@@ -96,9 +115,15 @@ class DesignProblem:
         s and wheel energy (C, M) J."""
         durations = [self.manifest.simulation.slot_duration] * actions.shape[0]
         responses, usage = simulated_responses(
-            self.manifest, actions, durations, self.configurations, torch.zeros(1, 3), self.smoothing
+            self.manifest,
+            actions,
+            durations,
+            self.configurations,
+            torch.zeros(1, 3),
+            self.smoothing,
+            self.uncertainty,
         )
-        nominal, D, noise = residual_model(self.manifest, responses[0])  # (C, L), (C, L, P)
+        nominal, D, noise = residual_model(self.manifest, responses[0], self.uncertainty)  # (C, L), (C, L, P)
         quad, _ = whitened(nominal[:, None] - nominal[None], D[None], noise)  # (C, C): i under j's model
         return (quad + quad.T) / 2, usage.thruster_on_time[0, :, 0], usage.wheel_energy[0, :, 0]
 

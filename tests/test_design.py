@@ -11,12 +11,21 @@ from vecsim.inputs.action import ActionLayout
 from vecsim.inputs.scenario import load_scenario
 
 
-@pytest.mark.parametrize("distance", ["softdtw", "euclidean", "likelihood"])
-def test_gradients_match_central_differences_through_every_actuator(deployer, distance):
+@pytest.mark.parametrize(
+    "distance, uncertainty", [("softdtw", 0.0), ("euclidean", 0.0), ("likelihood", 0.0), ("likelihood", 1.0)]
+)
+def test_gradients_match_central_differences_through_every_actuator(deployer, distance, uncertainty):
     """Double precision, one slot: d J / d u of a thruster duty (between PWM kinks), a wheel
-    voltage and a rod dipole equal central differences, with every distance."""
+    voltage and a rod dipole equal central differences, with every distance, and through the
+    hardware deviations' columns of the likelihood's covariance."""
     problem = DesignProblem.build(
-        deployer, load_scenario("speed"), 2, seed=0, smoothing=0.005, distance=distance
+        deployer,
+        load_scenario("speed"),
+        2,
+        seed=0,
+        smoothing=0.005,
+        distance=distance,
+        uncertainty=uncertainty,
     )
     layout = ActionLayout.of(deployer)
     low, high = layout.bounds()
@@ -35,6 +44,12 @@ def test_gradients_match_central_differences_through_every_actuator(deployer, di
                 2 * h
             )
         assert u.grad[0, k].item() == pytest.approx(fd.item(), rel=1e-5, abs=1e-9), k
+    if uncertainty:  # hardware that may differ from the manifest brings the configurations closer
+        exact = DesignProblem.build(deployer, load_scenario("speed"), 2, 0, 0.005, "likelihood")
+        actions = bounded(u.detach(), low, high)
+        near, far = problem.likelihood_distances(actions)[0], exact.likelihood_distances(actions)[0]
+        off = ~torch.eye(len(near), dtype=torch.bool)
+        assert (near[off] < far[off]).all()
 
 
 @pytest.mark.slow

@@ -96,6 +96,19 @@ def positive_float(text: str) -> float:
     return value
 
 
+def multiplier(text: str) -> float:
+    """A multiplier that may be 0: 0, or a number that ``positive_float`` takes."""
+    try:
+        if decimal(text) == 0.0:
+            return 0.0
+    except ValueError:
+        pass  # positive_float names what is wrong with it
+    try:
+        return positive_float(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be 0 or a finite number > 0, got {text!r}") from None
+
+
 def seed_int(text: str) -> int:
     """A seed: an integer in 0..2**31 - 1."""
     try:

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.figures import pyplot
 from agents.run_folder import RunError, load_run
 from eval.robustness import mcnemar, wilson
 from vecsim.identification.methods import HARDWARE_SEED, METHODS, build_method
@@ -62,7 +63,7 @@ from vecsim.physics.simulate import simulate
 VARIED = ("both", "sensor", "actuation")
 COLUMNS = ["sequence", "method", "vary", "noise", "uncertainty", "responses", "correct", "accuracy",
            "ci_low", "ci_high", "right", "wrong", "unknown", "slots", "thruster_on_time_s",
-           "wheel_energy_j"]  # fmt: skip
+           "wheel_energy_j", "ece", "reliability"]  # fmt: skip
 
 
 def compare(
@@ -84,11 +85,18 @@ def compare(
     manifest, sequence, classifier = run.manifest, run.sequence, run.classifier
     stages = list(candidate_stages(run.scenario, manifest))
     candidates = [manifest.configuration(s) for s in stages]
-    identifiers = {m: build_method(m, classifier, manifest, sequence, candidates) for m in methods}
-    told = {}  # the model-based methods told a level's noise, by noise multiplier
+
+    def made(m, model):  # the method, its probabilities fitted (soft-DTW: to the manifest's 1x)
+        method = build_method(m, classifier, model, sequence, candidates)
+        method.calibrate(manifest, sequence, candidates)
+        return method
+
+    identifiers = {m: made(m, manifest) for m in methods}
+    told = {}  # the methods made from the manifest, told a level's noise, by noise multiplier
     levels = [(u, k) for u in (uncertainty or [None]) for k in noise]
     counts = {(m, *level): [0, 0, 0, 0] for m in methods for level in levels}  # nearest, total, right, wrong
     hits = {key: [] for key in counts}  # per response, in one order for every method
+    confident = {key: [] for key in counts}  # per response, the top probability
     usage = []
     for u, k in levels:
         noisy = scale_noise(
@@ -96,7 +104,7 @@ def compare(
         )
         craft = None if u is None else draw_spacecraft(noisy, series, seed + HARDWARE_SEED, u)
         if assume_noise and k not in told:
-            told[k] = {m: build_method(m, classifier, noisy, sequence, candidates) for m in methods}
+            told[k] = {m: identifiers[m] if m == "softdtw" else made(m, noisy) for m in methods}
         used = told[k] if assume_noise else identifiers
         for index, stage in enumerate(stages):
             out = simulate(
@@ -107,6 +115,7 @@ def compare(
             t, rates = out["t"], out["omega_measured"]
             for name, method in used.items():
                 results = method.identify(t, rates, out["wheel_speed"])
+                confident[(name, u, k)] += [max(p.values()) for p in method.probabilities(results)]
                 tally = counts[(name, u, k)]
                 for r in results:
                     hit = r["nearest"] == candidates[index].name
@@ -127,6 +136,7 @@ def compare(
             "unknown": 1.0 - (known_right + wrong) / total,
             "slots": len(sequence),
             "thruster_on_time_s": on_time, "wheel_energy_j": energy,
+            **reliability(np.array(confident[(method, u, k)]), np.array(hits[(method, u, k)])),
         })  # fmt: skip
         if paired:
             this, first = np.array(hits[(method, u, k)]), np.array(hits[(methods[0], u, k)])
@@ -134,6 +144,26 @@ def compare(
             rows[-1].update({"against": methods[0], "only_this": only_this, "only_against": only_first,
                              "p_mcnemar": p})  # fmt: skip
     return rows
+
+
+RELIABILITY_BINS = 10  # of equal width in the top probability, as Guo et al. (2017) draw them
+
+
+def reliability(confidence: np.ndarray, correct: np.ndarray) -> dict:
+    """The expected calibration error of the top probabilities ``confidence`` (n,) against whether
+    that answer was right (``correct`` (n,)): the bins' |accuracy - mean confidence| weighted by
+    their share of the responses; and the bins themselves, [count, mean confidence, accuracy]."""
+    edges = np.linspace(0.0, 1.0, RELIABILITY_BINS + 1)
+    which = np.clip(np.searchsorted(edges, confidence, side="right") - 1, 0, RELIABILITY_BINS - 1)
+    bins, ece = [], 0.0
+    for b in range(RELIABILITY_BINS):
+        inside = which == b
+        n = int(inside.sum())
+        conf = float(confidence[inside].mean()) if n else None
+        acc = float(correct[inside].mean()) if n else None
+        bins.append([n, conf, acc])
+        ece += n / len(confidence) * abs(acc - conf) if n else 0.0
+    return {"ece": ece, "reliability": bins}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -183,12 +213,19 @@ def build_parser() -> argparse.ArgumentParser:
         "and a panel per sequence and noise (needs two --uncertainty values or more)",
     )  # fmt: skip
     parser.add_argument(
+        "--reliability", type=output_file(".png", ".pdf", ".svg"), default=None,
+        help="also draw the reliability diagrams: each method's accuracy against its top probability, a "
+        "panel per sequence, noise and uncertainty",
+    )  # fmt: skip
+    parser.add_argument(
         "--assume-noise", action="store_true",
         help="the methods that are built from the manifest (lsq, likelihood, marginal, softdtw-hw) assume "
         "each row's noise, the manifest's times --noise, their open sets with it (default: the "
         "manifest's own noise; the run's soft-DTW classifier stays as calibrated, at 1x)",
     )  # fmt: skip
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing --plot file")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing --plot or --reliability file"
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     return parser
 
@@ -196,11 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
 def plot_uncertainty(rows: list[dict], path: Path) -> None:
     """Nearest-right accuracy with its 95% interval against the uncertainty multiplier: a line per
     method, a panel per sequence and noise multiplier."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     panels = list(dict.fromkeys((r["sequence"], r["noise"]) for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     columns = min(3, len(panels))
@@ -264,19 +297,45 @@ def read_rows(path: Path) -> list[dict]:
     return rows
 
 
+def plot_reliability(rows: list[dict], path: Path) -> None:
+    """Reliability diagrams: each bin's accuracy against its mean top probability, a line per
+    method, a panel per sequence, noise and uncertainty; the diagonal is a calibrated method."""
+    plt = pyplot()
+    panels = list(dict.fromkeys((r["sequence"], r["noise"], r["uncertainty"]) for r in rows))
+    columns = min(3, len(panels))
+    lines = -(-len(panels) // columns)
+    fig, axes = plt.subplots(lines, columns, figsize=(4.2 * columns, 3.6 * lines), squeeze=False)
+    for ax, panel in zip(axes.flat, panels):
+        for r in (r for r in rows if (r["sequence"], r["noise"], r["uncertainty"]) == panel):
+            filled = [(conf, acc) for _, conf, acc in r["reliability"] if conf is not None]
+            ax.plot(*zip(*filled), marker="o", ms=3, label=f"{r['method']} (ECE {r['ece']:.3f})")
+        ax.plot([0, 1], [0, 1], color="0.6", lw=0.6, ls="--")
+        level = "" if panel[2] is None else f", uncertainty {panel[2]:g}x"
+        ax.set_title(f"{panel[0]}, {panel[1]:g}x noise{level}", fontsize=9)
+        ax.set_xlabel("top probability (bin mean)")
+        ax.set_ylabel("answers right")
+        ax.set_xlim(0.0, 1.02)
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    write_figure(fig, path)
+
+
 def print_table(rows: list[dict]) -> None:
     """The rows as a Markdown table; an uncertainty column and the paired test where they hold them."""
     hardware, paired = rows[0]["uncertainty"] is not None, "p_mcnemar" in rows[0]
     against = f" only it / only {rows[0]['against']} (McNemar p) |" if paired else ""
     print(f"| sequence | method | {rows[0]['vary']} noise |{' uncertainty |' * hardware} accuracy (95% CI) | "
-          f"right / wrong / unknown | slots | thruster s | wheel J |{against}")  # fmt: skip
-    print("| --- " * (8 + hardware + paired) + "|")
+          f"right / wrong / unknown | ECE | slots | thruster s | wheel J |{against}")  # fmt: skip
+    print("| --- " * (9 + hardware + paired) + "|")
     for r in rows:
         level = f" {r['uncertainty']:g}x |" if hardware else ""
         pair = f" {r['only_this']} / {r['only_against']} ({r['p_mcnemar']:.2g}) |" if paired else ""
         print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x |{level} {r['accuracy']:.3f} "
               f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['right']:.2f} / {r['wrong']:.2f} / "
-              f"{r['unknown']:.2f} | {r['slots']} | {r['thruster_on_time_s']:.1f} | "
+              f"{r['unknown']:.2f} | {r['ece']:.3f} | {r['slots']} | {r['thruster_on_time_s']:.1f} | "
               f"{r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
 
 
@@ -293,7 +352,12 @@ def main(argv=None) -> int:
             if args.rows is None and len(args.uncertainty or []) < 2:
                 raise UsageError("--plot draws accuracy against --uncertainty: give two values or more")
             replaceable(args.plot, args.overwrite, "--plot")
+        if args.reliability is not None:
+            replaceable(args.reliability, args.overwrite, "--reliability")
         rows = measure(args, methods) if args.rows is None else read_rows(args.rows)
+        if args.reliability is not None:
+            writable_dir(args.reliability.parent, "--reliability")
+            plot_reliability(rows, args.reliability)
         if args.plot is not None:
             if len({r["uncertainty"] for r in rows}) < 2:
                 raise UsageError(f"--plot: the rows of {args.rows} hold fewer than two --uncertainty values")

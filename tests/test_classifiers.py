@@ -2,8 +2,12 @@
 
 import json
 
-from eval.classifiers import COLUMNS, main
+import numpy as np
+import pytest
+
+from eval.classifiers import COLUMNS, main, reliability
 from eval.excite import main as excite
+from vecsim.identification.methods import fit_temperature, softmax
 
 
 def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch):
@@ -82,6 +86,7 @@ def test_uncertainty_levels_share_their_spacecraft_and_draw_a_figure(tmp_path, c
     for row in rows:
         assert list(row)[: len(COLUMNS)] == COLUMNS and row["responses"] == 4 * 3
         assert abs(row["right"] + row["wrong"] + row["unknown"] - 1.0) < 1e-12
+        assert 0.0 <= row["ece"] <= 1.0 and sum(b[0] for b in row["reliability"]) == row["responses"]
         assert row["right"] <= row["accuracy"]
     assert figure.stat().st_size > 10_000
     assert main([*argv, "--uncertainty", "0,4", "--plot", str(figure)]) == 2
@@ -111,3 +116,22 @@ def test_told_the_noise_the_likelihood_keeps_its_open_set(tmp_path, capsys):
         assert main(argv + ["--assume-noise"] * told) == 0
         unknown[told] = [r["unknown"] for r in json.loads(capsys.readouterr().out)]
     assert unknown == {False: [0.0, 1.0], True: [0.0, 0.0]}
+
+
+def test_the_calibration_error_of_a_hand_made_table():
+    """Two bins: 0.95 confident and right 3 times of 4 (|0.75 - 0.95| = 0.2), 0.55 confident and
+    right 1 time of 2 (|0.5 - 0.55| = 0.05): ECE = 4/6 0.2 + 2/6 0.05."""
+    confidence = np.array([0.95, 0.95, 0.95, 0.95, 0.55, 0.55])
+    correct = np.array([True, True, True, False, True, False])
+    table = reliability(confidence, correct)
+    assert table["ece"] == pytest.approx(4 / 6 * 0.2 + 2 / 6 * 0.05)
+    assert table["reliability"][9] == [4, pytest.approx(0.95), 0.75] and table["reliability"][5][0] == 2
+    assert sum(n for n, _, _ in table["reliability"]) == 6
+
+
+def test_temperature_scaling_recovers_the_temperature_that_drew_the_labels():
+    rng = np.random.default_rng(0)
+    distances = rng.normal(size=(4000, 3))
+    probabilities = softmax(-distances / 0.4)
+    truth = np.array([rng.choice(3, p=p) for p in probabilities])
+    assert fit_temperature(distances, truth) == pytest.approx(0.4, rel=0.08)

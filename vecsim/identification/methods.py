@@ -6,26 +6,33 @@ and what else the method knows (least squares: the inertia estimate with its 1-s
 
 - ``softdtw``: the soft-DTW barycenter classifier (``vecsim.identification.classifier``), on the
   classifier's preprocessing of the rates; threshold calibrated on held-out responses.
+- ``softdtw-hw``: the soft-DTW barycenter classifier made again, with the same preprocessing, from
+  responses of spacecraft drawn with the manifest's ``[uncertainty]`` at its stated size (as many
+  per configuration as the classifier's calibration used, at least 20): what is hard to model,
+  learned from data.
 - ``lsq``: the inertia by least squares on Euler's equation (``vecsim.identification.least_squares``),
   the nearest configuration in Mahalanobis distance, threshold the chi-square quantile 1 - alpha;
   needs the wheel speeds.
 - ``likelihood``: every candidate simulated under the sequence with the response changes of each
   actuation error (``vecsim.identification.likelihood``), the most likely one, threshold the
   chi-square quantile 1 - alpha; assumes the hardware is the manifest's.
-- ``softdtw-hw``: the soft-DTW barycenter classifier made again, with the same preprocessing, from
-  responses of spacecraft drawn with the manifest's ``[uncertainty]`` at its stated size (as many
-  per configuration as the classifier's calibration used, at least 20): what is hard to model,
-  learned from data.
 - ``marginal``: the same likelihood with the hardware deviations of the manifest's
   ``[uncertainty]`` (bus inertia and centre of mass, thruster and wheel tilts, gyro scale and
   misalignment) integrated out at their stated size, linearised as the actuation errors are: the
   configurations compared by their evidence, not by a model that assumes the hardware exact.
+
+Each method's ``probabilities(results)`` gives a probability per candidate: the posterior under
+equal priors for the model-based methods; for the soft-DTW ones, the softmax of minus the soft-DTW
+distances over a temperature fitted to simulated responses (``calibrate``).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
+from scipy.optimize import minimize_scalar
 
 from vecsim.identification.classifier import BarycenterClassifier
 from vecsim.identification.least_squares import classify_telemetry
@@ -40,23 +47,38 @@ from vecsim.physics.simulate import simulate
 
 class SoftDTW:
     """The barycenter classifier of a run or a ``classifier.pt``; its configurations are the
-    candidates."""
+    candidates. With a ``temperature`` (``calibrate``), ``probabilities`` are the softmax of
+    minus the soft-DTW distances over it."""
 
     name, measure, needs_wheel_speeds = "softdtw", "soft-DTW", False
 
-    def __init__(self, classifier: BarycenterClassifier):
+    def __init__(self, classifier: BarycenterClassifier, temperature: float | None = None):
         self.classifier = classifier
+        self.temperature = temperature
 
     def identify(self, t: np.ndarray, rates: np.ndarray, wheel_speed=None, source: str = "") -> list[dict]:
         """Per series of rates (R, T, 3) rad/s at times t (T,) s."""
         c = self.classifier
         return c.classify(telemetry_series(t, rates, c.duration, c.sample_hz, c.rate_scale, source))
 
+    def calibrate(self, manifest: Manifest, sequence: Sequence, configurations: list, seed: int = 2**30 + 2):
+        """Fit the temperature to simulated responses of the manifest's spacecraft (``seed``'s)."""
+        series, truth = calibration_series(self.classifier, manifest, sequence, configurations, seed, 0.0)
+        self.temperature = fit_temperature(self.classifier.distances(series), truth)
+
+    def probabilities(self, results: list[dict]) -> list[dict] | None:
+        """Per result, the probability of each candidate (name -> p); None without a temperature."""
+        if self.temperature is None:
+            return None
+        names = self.classifier.configurations
+        d = np.array([[r["distances"][n] for n in names] for r in results])
+        return [dict(zip(names, row)) for row in softmax(-d / self.temperature).tolist()]
+
 
 class LearnedUnderUncertainty(SoftDTW):
-    """``softdtw-hw`` (module docstring): barycenters and threshold from simulated responses of
-    spacecraft drawn with the manifest's ``[uncertainty]`` (``vecsim.physics.hardware``), the
-    threshold from as many held-out ones. ``seed``'s draws lie apart from those of any command's
+    """``softdtw-hw`` (module docstring): barycenters from simulated responses of spacecraft drawn
+    with the manifest's ``[uncertainty]`` (``vecsim.physics.hardware``), the threshold and the
+    temperature from as many held-out ones. ``seed``'s draws lie apart from those of any command's
     seed below it (``eval.classifiers`` draws from its --seed up)."""
 
     name = "softdtw-hw"
@@ -65,25 +87,59 @@ class LearnedUnderUncertainty(SoftDTW):
         self, classifier: BarycenterClassifier, manifest: Manifest, sequence: Sequence, configurations: list,
         seed: int = 2**30,
     ):  # fmt: skip
-        per = max(20, int(classifier.calibration.get("realisations", 20)))
-        draws = {}
-        for part, offset in (("train", 0), ("held_out", 1)):
-            craft = draw_spacecraft(manifest, per, seed + HARDWARE_SEED + offset)
-            series = []
-            for k, config in enumerate(configurations):
-                out = simulate(
-                    manifest, config.stage, sequence, per, seed + 1000 * k + offset, spacecraft=craft
-                )
-                series.append(telemetry_series(out["t"], out["omega_measured"], classifier.duration,
-                                               classifier.sample_hz, classifier.rate_scale))  # fmt: skip
-            draws[part] = torch.cat(series)
-        labels = [c.name for c in configurations for _ in range(per)]
-        super().__init__(BarycenterClassifier.fit(
-            draws["train"], labels, gamma=classifier.gamma, sample_hz=classifier.sample_hz,
-            rate_scale=classifier.rate_scale, duration=classifier.duration, X_held_out=draws["held_out"],
-            y_held_out=labels, sequence=classifier.sequence,
-            calibration={**classifier.calibration, "realisations": per, "uncertainty": 1.0, "seed": seed},
-        ))  # fmt: skip
+        train, labels = calibration_series(classifier, manifest, sequence, configurations, seed, 1.0)
+        held_out, truth = calibration_series(classifier, manifest, sequence, configurations, seed + 1, 1.0)
+        names = [c.name for c in configurations]
+        learned = BarycenterClassifier.fit(
+            train, [names[k] for k in labels], gamma=classifier.gamma, sample_hz=classifier.sample_hz,
+            rate_scale=classifier.rate_scale, duration=classifier.duration, X_held_out=held_out,
+            y_held_out=[names[k] for k in truth], sequence=classifier.sequence,
+            calibration={**classifier.calibration, "uncertainty": 1.0, "seed": seed},
+        )  # fmt: skip
+        super().__init__(learned, fit_temperature(learned.distances(held_out), truth))
+
+    def calibrate(self, manifest: Manifest, sequence: Sequence, configurations: list, seed: int = 0):
+        """Its temperature is fitted when it is made."""
+
+
+def calibration_series(
+    classifier: BarycenterClassifier, manifest: Manifest, sequence: Sequence, configurations: list, seed: int,
+    uncertainty: float,
+) -> tuple[torch.Tensor, np.ndarray]:  # fmt: skip
+    """Classifier series (C R, T, 3) of R simulated spacecraft per configuration (as many as the
+    classifier's calibration used, at least 20), drawn with the manifest's ``[uncertainty]`` times
+    ``uncertainty`` (the same spacecraft through every configuration), and each one's index in
+    ``configurations``."""
+    per = max(20, int(classifier.calibration.get("realisations", 20)))
+    craft = draw_spacecraft(manifest, per, seed + HARDWARE_SEED, uncertainty) if uncertainty else None
+    series = []
+    for k, config in enumerate(configurations):
+        out = simulate(manifest, config.stage, sequence, per, seed + 1000 * k, spacecraft=craft)
+        series.append(telemetry_series(out["t"], out["omega_measured"], classifier.duration,
+                                       classifier.sample_hz, classifier.rate_scale))  # fmt: skip
+    return torch.cat(series), np.repeat(np.arange(len(configurations)), per)
+
+
+def softmax(scores: np.ndarray) -> np.ndarray:
+    """Rows of ``scores`` (R, C) as probabilities."""
+    shifted = np.exp(scores - scores.max(-1, keepdims=True))
+    return shifted / shifted.sum(-1, keepdims=True)
+
+
+def fit_temperature(distances: torch.Tensor, truth: np.ndarray) -> float:
+    """The temperature T that maximises the likelihood of the true labels ``truth`` (n,) under
+    softmax(-distances / T) (``distances`` (n, C)): temperature scaling (Guo et al., 2017, "On
+    Calibration of Modern Neural Networks"), searched over log T."""
+    d = np.asarray(distances, dtype=np.float64)
+    spread = max(float(np.ptp(d)), 1e-12)
+
+    def nll(log_t: float) -> float:
+        scores = -d / math.exp(log_t)
+        scores = scores - scores.max(-1, keepdims=True)
+        return float(-(scores[np.arange(len(d)), truth] - np.log(np.exp(scores).sum(-1))).mean())
+
+    found = minimize_scalar(nll, bounds=(math.log(spread) - 15, math.log(spread) + 5), method="bounded")
+    return math.exp(found.x)
 
 
 class _Classical:
@@ -97,6 +153,15 @@ class _Classical:
         self.sequence = sequence
         self.configurations = list(configurations)
         self.alpha = alpha
+
+    def calibrate(self, manifest: Manifest, sequence: Sequence, configurations: list, seed: int = 0):
+        """Nothing to fit: the probabilities come from the model."""
+
+    def probabilities(self, results: list[dict]) -> list[dict]:
+        """Per result, the posterior of each candidate (name -> p) under equal priors."""
+        names = [c.name for c in self.configurations]
+        scores = np.array([[self.log_likelihood(r, n) for n in names] for r in results])
+        return [dict(zip(names, row)) for row in softmax(scores).tolist()]
 
 
 class LeastSquares(_Classical):
@@ -115,6 +180,12 @@ class LeastSquares(_Classical):
             configurations=self.configurations,
         )  # fmt: skip
 
+    @staticmethod
+    def log_likelihood(result: dict, name: str) -> float:
+        """Of the inertia estimate under configuration ``name``: minus half its Mahalanobis^2
+        (the estimate's covariance is the same under every candidate)."""
+        return -0.5 * result["distances"][name]
+
 
 class Likelihood(_Classical):
     name, measure, needs_wheel_speeds = "likelihood", "chi-square", False
@@ -126,6 +197,10 @@ class Likelihood(_Classical):
             self.manifest, self.sequence, t, rates, alpha=self.alpha, configurations=self.configurations,
             uncertainty=self.uncertainty,
         )  # fmt: skip
+
+    @staticmethod
+    def log_likelihood(result: dict, name: str) -> float:
+        return result["log_likelihood"][name]
 
 
 class Marginal(Likelihood):

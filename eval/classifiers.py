@@ -105,7 +105,11 @@ def compare(
         craft = None if u is None else draw_spacecraft(noisy, series, seed + HARDWARE_SEED, u)
         if assume_noise and k not in told:
             told[k] = {m: identifiers[m] if m == "softdtw" else made(m, noisy) for m in methods}
-        used = told[k] if assume_noise else identifiers
+        used = dict(told[k] if assume_noise else identifiers)
+        if "limit" in used:  # told the truth: this level's noise and hardware deviations
+            used["limit"] = build_method(
+                "limit", classifier, noisy, sequence, candidates, uncertainty=u or 0.0
+            )
         for index, stage in enumerate(stages):
             out = simulate(
                 noisy, stage, sequence, realisations=series, seed=seed + 1000 * index, spacecraft=craft

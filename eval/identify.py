@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--telemetry", type=input_file, required=True, help="CSV t,wx,wy,wz (s, rad/s) or a simulate npz"
     )
     p.add_argument(
-        "--method", choices=METHODS, default="softdtw",
+        "--method", choices=[m for m in METHODS if m != "limit"], default="softdtw",  # limit: told the truth
         help="softdtw: the soft-DTW barycenter classifier (default); lsq: least-squares inertia "
         "estimate and the nearest configuration in Mahalanobis distance (needs wheel speeds); "
         "likelihood: the configuration whose simulated response is the most likely (multiple models); "

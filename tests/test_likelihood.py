@@ -6,6 +6,7 @@ from scipy.stats import chi2
 
 from tests.helpers import SEQUENCE, noiseless
 from vecsim.identification.likelihood import classify_by_likelihood, perturbations
+from vecsim.identification.methods import build_method
 from vecsim.inputs.manifest import load_manifest
 from vecsim.inputs.sequence import load_sequence
 from vecsim.physics.hardware import draw_spacecraft
@@ -71,3 +72,20 @@ def test_the_marginal_statistic_is_chi_square_on_hardware_the_manifest_does_not_
     quantile = chi2.ppf(0.999, dims) / dims
     assert max(ratios[0.0]) > quantile
     assert 0.95 < np.mean(ratios[1.0]) < 1.05 and max(ratios[1.0]) < quantile, ratios[1.0]
+
+
+def test_the_limit_told_the_reference_level_is_the_marginal_method():
+    """``limit`` integrates out the hardware deviations of the size it is told; at the manifest's
+    reference level it answers as ``marginal`` does, and untold (0) as ``likelihood``."""
+    manifest = load_manifest("deployer")
+    sequence = load_sequence(SEQUENCE, manifest)
+    craft = draw_spacecraft(manifest, 3, seed=2, uncertainty=1.0)
+    out = simulate(manifest, 1, sequence, realisations=3, seed=8, spacecraft=craft)
+    candidates = list(manifest.configurations)
+
+    def answers(name, **told):
+        method = build_method(name, None, manifest, sequence, candidates, **told)
+        return [r["log_likelihood"] for r in method.identify(out["t"], out["omega_measured"])]
+
+    assert answers("limit", uncertainty=1.0) == answers("marginal")
+    assert answers("limit") == answers("likelihood")

@@ -16,6 +16,8 @@ and what else the method knows (least squares: the inertia estimate with its 1-s
 - ``likelihood``: every candidate simulated under the sequence with the response changes of each
   actuation error (``vecsim.identification.likelihood``), the most likely one, threshold the
   chi-square quantile 1 - alpha; assumes the hardware is the manifest's.
+- ``limit``: the same likelihood told the noise and the hardware deviations' size the recordings
+  were drawn with (``Limit``): the Bayes classifier, to first order in the errors.
 - ``marginal``: the same likelihood with the hardware deviations of the manifest's
   ``[uncertainty]`` (bus inertia and centre of mass, thruster and wheel tilts, gyro scale and
   misalignment) integrated out at their stated size, linearised as the actuation errors are: the
@@ -208,8 +210,23 @@ class Marginal(Likelihood):
     uncertainty = 1.0
 
 
+class Limit(Likelihood):
+    """The Bayes classifier of recordings whose noise and hardware deviations are those of
+    ``manifest`` and ``uncertainty`` times its ``[uncertainty]``, when the method is told both: the
+    configurations' responses are Gaussian in the errors to first order, and the marginal
+    likelihood with the true priors is then the most accurate classifier there is. What a method
+    falls short of it is the method's; what it falls short of 1 is the sequence's."""
+
+    name = "limit"
+
+    def __init__(self, manifest, sequence, configurations, alpha: float = 1e-3, uncertainty: float = 0.0):
+        super().__init__(manifest, sequence, configurations, alpha)
+        self.uncertainty = uncertainty
+
+
 METHODS = {
-    method.name: method for method in (SoftDTW, LeastSquares, Likelihood, Marginal, LearnedUnderUncertainty)
+    method.name: method
+    for method in (SoftDTW, LeastSquares, Likelihood, Marginal, LearnedUnderUncertainty, Limit)
 }
 HARDWARE_SEED = 7919  # added to a seed for the spacecraft's hardware, apart from every recording's
 
@@ -221,12 +238,16 @@ def build_method(
     sequence: Sequence,
     configurations: list[Configuration],
     alpha: float = 1e-3,
+    uncertainty: float = 0.0,
 ):
-    """The method ``name`` (a key of ``METHODS``) for a recording of ``sequence`` on ``manifest``."""
+    """The method ``name`` (a key of ``METHODS``) for a recording of ``sequence`` on ``manifest``;
+    ``limit`` is told the ``uncertainty`` the recordings were drawn with."""
     if name not in METHODS:
         raise ValueError(f"unknown identification method {name!r}; known: {', '.join(METHODS)}")
     if name == "softdtw":
         return SoftDTW(classifier)
     if name == "softdtw-hw":
         return LearnedUnderUncertainty(classifier, manifest, sequence, configurations)
+    if name == "limit":
+        return Limit(manifest, sequence, configurations, alpha, uncertainty)
     return METHODS[name](manifest, sequence, configurations, alpha)

@@ -25,6 +25,7 @@ from eval.baselines import main as baselines
 from eval.bench.cli import main as bench
 from eval.bench.compare_softdtw import main as compare
 from eval.classifiers import main as classifiers
+from eval.detection import main as detection
 from eval.excite import main as excite
 from eval.identify import main as identify
 from eval.plots import main as plots
@@ -324,6 +325,11 @@ CASES = [
     (classifiers, ["--rows", "{latin1}"], "--rows {latin1}: not the JSON of eval.classifiers --json"),
     (classifiers, ["--rows", "{afile}", "--runs", "{run}"], "argument --runs: not allowed with argument --rows"),
     (classifiers, [], "one of the arguments --runs --rows is required"),
+    (detection, ["--run", "{run}", "--mass-errors", "-5"], "argument --mass-errors: must be finite numbers >= 0"),
+    (detection, ["--run", "{run}", "--payload", "P9"], "--payload 'P9' is not a payload of deployer (P1, P2)"),
+    (detection, ["--run", "{run}", "--uncertainty", "-1"], "argument --uncertainty: must be 0 or a finite number > 0"),
+    (detection, ["--run", "{run}", "--methods", "limit"], "--methods: 'limit' must name some of softdtw, lsq"),
+    (detection, ["--run", "{run}", "--noise", "0"], "argument --noise: must be"),
     (design, ["--uncertainty", "-1", "--out", "{tmp}/du"], "argument --uncertainty: must be 0 or a finite number > 0"),
     (design, ["--uncertainty", "1", "--out", "{tmp}/du"], "--uncertainty enters the objective through the likelihood"),
     (design, ["--uncertainty", "50", "--distance", "likelihood", "--out", "{tmp}/du"],

@@ -27,7 +27,8 @@ given the gyro noise, "unknown" when even its chi-square statistic is beyond the
 ``1 - --alpha``; it needs no wheel speeds. ``--method marginal`` is the same likelihood with the
 hardware deviations of the manifest's ``[uncertainty]`` section (bus inertia and centre of mass,
 thruster and wheel tilts, gyro scale and misalignment) integrated out at their stated size: the
-method for a spacecraft that does not match its manifest exactly.
+method for a spacecraft that does not match its manifest exactly; ``--method lsq-hw`` and
+``softdtw-hw`` are least squares and the soft-DTW classifier that allow for it too.
 
 ``fit`` builds a classifier from recorded, labelled responses alone (the paper's telemetry case,
 where the sequence cannot be changed): one barycenter per label, and the open-set threshold from

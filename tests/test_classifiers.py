@@ -19,7 +19,9 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch
     assert main(["--runs", str(folder), "--series", "2", "--noise", "1,2", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert [(r["method"], r["noise"]) for r in rows] == [
-        (m, k) for m in ("softdtw", "lsq", "likelihood", "marginal", "softdtw-hw") for k in (1.0, 2.0)
+        (m, k)
+        for m in ("softdtw", "lsq", "likelihood", "marginal", "softdtw-hw", "lsq-hw", "limit")
+        for k in (1.0, 2.0)
     ]
     for row in rows:
         assert list(row) == COLUMNS and row["responses"] == 2 * 3 and row["slots"] == 4
@@ -61,7 +63,7 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch
     assert paired[0]["only_this"] == paired[0]["only_against"] == 0 and paired[0]["p_mcnemar"] == 1.0
     assert main(["--runs", str(folder), "--methods", "dtw"]) == 2
     assert (
-        "--methods: ['dtw'] not among softdtw, lsq, likelihood, marginal, softdtw-hw"
+        "--methods: ['dtw'] not among softdtw, lsq, likelihood, marginal, softdtw-hw, lsq-hw, limit"
         in capsys.readouterr().err
     )
     assert main(["--runs", str(folder), "--noise", "2"]) == 2

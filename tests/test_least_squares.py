@@ -17,6 +17,7 @@ from vecsim.identification.least_squares import (
 )
 from vecsim.inputs.manifest import load_manifest, parse_manifest, resolve_config_path
 from vecsim.inputs.sequence import Sequence, load_sequence
+from vecsim.physics.hardware import draw_spacecraft
 from vecsim.physics.simulate import simulate
 
 
@@ -126,3 +127,25 @@ def test_a_reordered_subset_of_configurations_keeps_each_name_with_its_inertia(d
                                  configurations=subset)  # fmt: skip
     assert [r["nearest"] for r in results] == [deployer.configurations[2].name] * 3
     assert list(results[0]["distances"]) == [c.name for c in subset]
+
+
+def test_allowing_for_the_hardware_the_estimate_finds_its_configuration_again():
+    """Spacecraft built 2x off the reference level (bus inertia and centre of mass, thruster
+    tilts): least squares that assumes the manifest exact misses a third of them, its own
+    configuration at a Mahalanobis^2 in the hundreds; told the level (the tilts estimated, the
+    bus's errors in each candidate's covariance) it finds every one, at about its 6 degrees of
+    freedom."""
+    manifest = load_manifest("deployer")
+    sequence = load_sequence(SEQUENCE, manifest)
+    craft = draw_spacecraft(manifest, 8, seed=3, uncertainty=2.0)
+    right, own = {0.0: 0, 2.0: 0}, {0.0: [], 2.0: []}
+    for stage, config in enumerate(manifest.configurations):
+        out = simulate(manifest, stage, sequence, 8, seed=20 + stage, spacecraft=craft)
+        for allowed in right:
+            results = classify_telemetry(
+                manifest, sequence, out["t"], out["omega_measured"], out["wheel_speed"], uncertainty=allowed
+            )
+            right[allowed] += sum(r["nearest"] == config.name for r in results)
+            own[allowed] += [r["distances"][config.name] for r in results]
+    assert right[0.0] < 20 and np.mean(own[0.0]) > 100
+    assert right[2.0] == 24 and 3 < np.mean(own[2.0]) < 9

@@ -39,6 +39,7 @@ even the nearest is beyond the chi-square quantile ``1 - alpha`` (``classify_tel
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +51,8 @@ from vecsim.inputs.manifest import Manifest, steps_in
 from vecsim.inputs.sequence import Sequence
 from vecsim.physics.actuators import pwm_on_time, valve_step
 from vecsim.physics.dynamics import cross, rotate_to_body
+from vecsim.physics.hardware import exact_spacecraft, massprops_as_built
+from vecsim.physics.noise import draw_realisation
 from vecsim.physics.rollout import check_gyro_times
 
 PARAMETERS = ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
@@ -170,6 +173,7 @@ def estimate_inertia(
     wheel_speed: np.ndarray,
     com=None,
     window: int = 5,
+    uncertainty: float = 0.0,
 ) -> InertiaEstimate:
     """The inertia of each telemetry series.
 
@@ -178,7 +182,9 @@ def estimate_inertia(
     (R, 3) m: the centre of mass that thrusters given by position act about. ``window``: gyro
     samples per mean of the filtered form. The rows' noise covariance takes the inertia as the mean
     of the manifest's configurations: from the estimate itself, it would feed back (an axis the
-    sequence barely excites would shrink, weigh its rows more, and shrink further).
+    sequence barely excites would shrink, weigh its rows more, and shrink further). ``uncertainty``
+    > 0: each thruster's tilt (a small rotation of its torque, three per thruster) is an unknown
+    too, with the manifest's ``[uncertainty]`` sigma times it as prior.
     """
     dt_s = 1.0 / manifest.gyro.rate_hz
     sample_steps = steps_in(dt_s, manifest.simulation.dt)
@@ -224,14 +230,19 @@ def estimate_inertia(
         torques = torch.as_tensor(np.stack([thr.torque_about(c) for c in np.broadcast_to(com, (R, 3))]))
     per_thruster = openings[None, :, None, :] * torques[:, None]  # (R, n, 3, N) N m s at nominal output
     steady = -dt_s * torch.eye(3, dtype=torch.float64).expand(R, n, 3, 3)
-    A = torch.cat([inertia_rows, steady, -per_thruster, -per_rod], -1)
+    # a tilt theta of thruster k turns its torque by theta x tau_k = -tau_k x theta: linear in theta
+    turned = -skew(torques.transpose(-1, -2))  # (R, N, 3, 3): torque change per unit rotation
+    tilts = (openings[None, :, :, None, None] * turned[:, None]).permute(0, 1, 3, 2, 4).flatten(-2)
+    tilt_sigma = uncertainty * manifest.uncertainty.thruster_tilt_sigma
+    tilts = tilts if tilt_sigma > 0 else tilts[..., :0]  # (R, n, 3, 3 N) N m s per rad
+    A = torch.cat([inertia_rows, steady, -per_thruster, -per_rod, -tilts], -1)
     impulse = per_thruster.sum(-1)
     A = torch.einsum("kn,rnip->rkip", weights, A).flatten(1, 2)  # (R, 3K, P)
     y = torch.einsum("kn,rni->rki", weights, impulse + known).flatten(1, 2)
     precision = torch.zeros(A.shape[-1], dtype=torch.float64)  # flat on the inertia
     N = manifest.n_thrusters
     priors = ((6, 3, noise.disturbance_torque_sigma), (9, N, noise.thruster_scale_sigma),
-              (9 + N, 3, noise.dipole_sigma))  # fmt: skip
+              (9 + N, 3, noise.dipole_sigma), (12 + N, tilts.shape[-1], tilt_sigma))  # fmt: skip
     for first, width, sigma in priors:
         precision[first : first + width] = 1.0 / sigma**2 if sigma > 0 else 1e30
     reference = np.mean([c.massprops.inertia for c in manifest.configurations], 0)
@@ -278,6 +289,28 @@ def estimate_inertia(
     )  # fmt: skip
 
 
+def bus_covariance(manifest: Manifest, config, uncertainty: float) -> torch.Tensor:
+    """(6, 6) kg^2 m^4: the covariance of ``config``'s inertia parameters that the bus's errors
+    of the manifest's ``[uncertainty]`` times ``uncertainty`` give, its central inertia's and its
+    centre of mass's (the latter to first order, by central differences of
+    ``vecsim.physics.hardware.massprops_as_built``)."""
+    known, bus = manifest.uncertainty, manifest.bus.inertia
+    moments = [uncertainty * known.bus_inertia_sigma * bus[i, i] for i in range(3)]
+    products = [uncertainty * known.bus_product_sigma * np.sqrt(bus[i, i] * bus[j, j])
+                for i, j in ((0, 1), (0, 2), (1, 2))]  # fmt: skip
+    covariance = torch.diag(torch.tensor(moments + products, dtype=torch.float64) ** 2)
+    sigma, h = uncertainty * known.bus_com_sigma, 1e-3  # m
+    if sigma > 0:
+        craft = exact_spacecraft(manifest, (6,), draw_realisation(manifest, (6,), None))
+        steps = torch.cat([torch.eye(3), -torch.eye(3)]).to(torch.float64) * h
+        craft = dataclasses.replace(craft, bus_com_offset=steps)
+        inertia, _ = massprops_as_built(config, manifest, craft)
+        p = torch.stack([torch.as_tensor(inertia_parameters(i)) for i in inertia.numpy()])
+        jacobian = ((p[:3] - p[3:]) / (2 * h)).T  # (6, 3) per m of the bus's centre of mass
+        covariance = covariance + sigma**2 * jacobian @ jacobian.T
+    return covariance
+
+
 def classify_telemetry(
     manifest: Manifest,
     sequence: Sequence,
@@ -287,25 +320,34 @@ def classify_telemetry(
     alpha: float = 1e-3,
     window: int = 5,
     configurations=None,
+    uncertainty: float = 0.0,
 ) -> list[dict]:
     """Per telemetry series: the configuration nearest in Mahalanobis distance of the inertia
     estimate, "unknown" when even the nearest is beyond the chi-square quantile 1 - ``alpha``
     (6 degrees of freedom), with the estimate and its 1-sigma. Thrusters by position: each
     configuration is tried with its own centre of mass, and the estimate is the nearest one's.
-    ``configurations``: the candidates (default: every configuration of the manifest)."""
+    ``configurations``: the candidates (default: every configuration of the manifest).
+    ``uncertainty`` > 0: the thrusters' tilts are estimated too (``estimate_inertia``), and each
+    candidate's inertia is as uncertain as the bus's errors make it (``bus_covariance``)."""
     configurations = list(manifest.configurations if configurations is None else configurations)
     names = [c.name for c in configurations]
     R, C = len(rates), len(names)
     targets = torch.as_tensor(np.stack([inertia_parameters(c.massprops.inertia) for c in configurations]))
     if manifest.thrusters.torque is not None:  # pure couples: one fit serves every configuration
-        fit = estimate_inertia(manifest, sequence, t, rates, wheel_speed, window=window)
+        fit = estimate_inertia(
+            manifest, sequence, t, rates, wheel_speed, window=window, uncertainty=uncertainty
+        )
         parameters, covariance = fit.parameters[:, None], fit.covariance[:, None]  # (R, 1, ...)
     else:  # series r with configuration c's centre of mass at r * C + c
         coms = np.tile(np.stack([c.massprops.com for c in configurations]), (R, 1))
         fit = estimate_inertia(manifest, sequence, t, np.repeat(rates, C, 0), np.repeat(wheel_speed, C, 0),
-                               com=coms, window=window)  # fmt: skip
+                               com=coms, window=window, uncertainty=uncertainty)  # fmt: skip
         parameters, covariance = fit.parameters.unflatten(0, (R, C)), fit.covariance.unflatten(0, (R, C))
     diff = parameters - targets  # (R, C, 6)
+    if uncertainty > 0:  # what the bus's errors leave unknown of each candidate's inertia
+        covariance = covariance + torch.stack(
+            [bus_covariance(manifest, c, uncertainty) for c in configurations]
+        )
     d2 = (diff * torch.linalg.solve(covariance.expand(R, C, 6, 6), diff[..., None])[..., 0]).sum(-1)
     own = lambda x, r, c: x[r, min(c, x.shape[1] - 1)]  # noqa: E731  the fit of configuration c
     threshold = float(chi2.ppf(1.0 - alpha, 6))

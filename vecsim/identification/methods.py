@@ -13,6 +13,8 @@ and what else the method knows (least squares: the inertia estimate with its 1-s
 - ``lsq``: the inertia by least squares on Euler's equation (``vecsim.identification.least_squares``),
   the nearest configuration in Mahalanobis distance, threshold the chi-square quantile 1 - alpha;
   needs the wheel speeds.
+- ``lsq-hw``: the same with each thruster's tilt estimated too, within the manifest's
+  ``[uncertainty]``, and each candidate's inertia as uncertain as the bus's errors make it.
 - ``likelihood``: every candidate simulated under the sequence with the response changes of each
   actuation error (``vecsim.identification.likelihood``), the most likely one, threshold the
   chi-square quantile 1 - alpha; assumes the hardware is the manifest's.
@@ -168,6 +170,7 @@ class _Classical:
 
 class LeastSquares(_Classical):
     name, measure, needs_wheel_speeds = "lsq", "Mahalanobis^2", True
+    uncertainty = 0.0  # of the manifest's [uncertainty] it allows for
 
     def identify(self, t: np.ndarray, rates: np.ndarray, wheel_speed=None, source: str = "") -> list[dict]:
         """Per series of rates (R, T, 3) rad/s with wheel speeds (R, T, M) rad/s at times t (T,) s."""
@@ -179,7 +182,7 @@ class LeastSquares(_Classical):
             )
         return classify_telemetry(
             self.manifest, self.sequence, t, rates, wheel_speed, alpha=self.alpha,
-            configurations=self.configurations,
+            configurations=self.configurations, uncertainty=self.uncertainty,
         )  # fmt: skip
 
     @staticmethod
@@ -210,6 +213,11 @@ class Marginal(Likelihood):
     uncertainty = 1.0
 
 
+class LeastSquaresUnderUncertainty(LeastSquares):
+    name = "lsq-hw"
+    uncertainty = 1.0
+
+
 class Limit(Likelihood):
     """The Bayes classifier of recordings whose noise and hardware deviations are those of
     ``manifest`` and ``uncertainty`` times its ``[uncertainty]``, when the method is told both: the
@@ -226,7 +234,15 @@ class Limit(Likelihood):
 
 METHODS = {
     method.name: method
-    for method in (SoftDTW, LeastSquares, Likelihood, Marginal, LearnedUnderUncertainty, Limit)
+    for method in (
+        SoftDTW,
+        LeastSquares,
+        Likelihood,
+        Marginal,
+        LearnedUnderUncertainty,
+        LeastSquaresUnderUncertainty,
+        Limit,
+    )
 }
 HARDWARE_SEED = 7919  # added to a seed for the spacecraft's hardware, apart from every recording's
 

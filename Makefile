@@ -41,7 +41,8 @@ bench: $(VENV)/.installed
 	$(PY) -m eval.bench sim
 
 # Every figure of docs/ from the committed runs in results/, without training: plots of their
-# sequences and classifiers, and the robustness sweep of results/default.
+# sequences and classifiers, the robustness sweep of results/default, and the figures of the
+# identification outside the model from its saved rows.
 FIGURES := docs/figures
 figures: $(VENV)/.installed
 	rm -f $(FIGURES)/*.png $(FIGURES)/robustness.csv
@@ -49,9 +50,15 @@ figures: $(VENV)/.installed
 	$(PY) -m eval.plots --run results/speed-50 --out $(FIGURES) --prefix speed-50_
 	$(PY) -m eval.plots --run results/fuel-50 --out $(FIGURES) --prefix fuel-50_
 	$(PY) -m eval.robustness --run results/default --seeds 3 --out $(FIGURES)
+	for m in deployer deployer6; do $(PY) -m eval.classifiers --rows results/uncertainty/$$m.json \
+		--plot $(FIGURES)/uncertainty_$$m.png --reliability $(FIGURES)/reliability_$$m.png >/dev/null || exit 1; done
 
-# The runs of results/ again, from scratch (about half an hour on 2 cores; each replaces its
-# folder only once its first checkpoint stands). results/README.md names each run's command.
+# The runs of results/ again, from scratch (about half an hour on 2 cores for the trainings, some
+# hours for the identification tables; each replaces its folder only once its new files stand).
+# results/README.md names each run's command.
+E := results/excite
+U := --noise 1,2 --uncertainty 0,0.5,1,2,4 --methods limit,marginal,likelihood,lsq-hw,lsq,softdtw-hw,softdtw \
+	--assume-noise --paired --json
 results: $(VENV)/.installed
 	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 5120 --n-steps 20 \
 		--eval-envs 16 --seed 0 --no-progress --out results/default --overwrite
@@ -64,6 +71,26 @@ results: $(VENV)/.installed
 	$(PY) -m eval.baselines --run results/default --run results/design-speed --paired --json \
 		> results/baselines.json.tmp && mv results/baselines.json.tmp results/baselines.json
 	rm -f results/default/checkpoint.pt results/speed-50/checkpoint.pt results/fuel-50/checkpoint.pt
+	$(PY) -m eval.excite pitch --slots 1 --budget-s 5 --out $(E)/pitch --overwrite
+	$(PY) -m eval.excite prbs --slots 5 --budget-s 20 --out $(E)/prbs --overwrite
+	$(PY) -m eval.excite 3211 --slots 5 --budget-s 20 --out $(E)/3211 --overwrite
+	$(PY) -m eval.excite chirp --slots 5 --out $(E)/chirp --overwrite
+	$(PY) -m eval.excite file --sequence configs/sequences/thrusters4.json --manifest deployer6 \
+		--out $(E)/deployer6-thrusters4 --overwrite
+	$(PY) -m eval.excite 3211 --axis z --slots 5 --budget-s 15.5 --manifest deployer6 --out $(E)/deployer6-3211z --overwrite
+	for u in 0 1; do $(PY) -m agents.design --manifest deployer6 --scenario fuel --distance likelihood \
+		--uncertainty $$u --min-slots 4 --max-slots $$((4 + u)) --starts 2 --init configs/sequences/thrusters4.json \
+		--no-progress --out results/design6-fuel-likelihood$$([ $$u = 1 ] && echo -u1) --overwrite || exit 1; done
+	$(PY) -m eval.classifiers --runs results/default results/design-speed $(E)/pitch $(E)/prbs $(E)/3211 $(E)/chirp \
+		--series 100 --noise 1,2,4 --methods softdtw,lsq,likelihood --paired --json > results/classifiers-deployer.json.tmp
+	$(PY) -m eval.classifiers --runs results/design6-fuel-likelihood $(E)/deployer6-thrusters4 $(E)/deployer6-3211z \
+		--series 300 --noise 1,2 --methods likelihood,softdtw,lsq --paired --json > results/classifiers-deployer6.json.tmp
+	$(PY) -m eval.classifiers --runs results/default results/design-speed $(E)/3211 --series 50 $(U) \
+		> results/uncertainty/deployer.json.tmp
+	$(PY) -m eval.classifiers --runs $(E)/deployer6-thrusters4 results/design6-fuel-likelihood-u1 --series 10 $(U) \
+		> results/uncertainty/deployer6.json.tmp
+	for f in results/classifiers-deployer results/classifiers-deployer6 results/uncertainty/deployer \
+		results/uncertainty/deployer6; do mv $$f.json.tmp $$f.json; done
 
 clean-venv:
 	rm -rf $(VENV)

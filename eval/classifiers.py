@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--reliability", type=output_file(".png", ".pdf", ".svg"), default=None,
         help="also draw the reliability diagrams: each method's accuracy against its top probability, a "
-        "panel per sequence, noise and uncertainty",
+        "panel per sequence and noise (at --uncertainty 1 where it is given, else at the first value)",
     )  # fmt: skip
     parser.add_argument(
         "--assume-noise", action="store_true",
@@ -303,9 +303,14 @@ def read_rows(path: Path) -> list[dict]:
 
 def plot_reliability(rows: list[dict], path: Path) -> None:
     """Reliability diagrams: each bin's accuracy against its mean top probability, a line per
-    method, a panel per sequence, noise and uncertainty; the diagonal is a calibrated method."""
+    method, a panel per sequence and noise, at the reference uncertainty (1x) where the rows hold
+    it, else at their first level; the diagonal is a calibrated method."""
     plt = pyplot()
-    panels = list(dict.fromkeys((r["sequence"], r["noise"], r["uncertainty"]) for r in rows))
+    levels = list(dict.fromkeys(r["uncertainty"] for r in rows))
+    at = 1.0 if 1.0 in levels else levels[0]
+    panels = list(
+        dict.fromkeys((r["sequence"], r["noise"], r["uncertainty"]) for r in rows if r["uncertainty"] == at)
+    )
     columns = min(3, len(panels))
     lines = -(-len(panels) // columns)
     fig, axes = plt.subplots(lines, columns, figsize=(4.2 * columns, 3.6 * lines), squeeze=False)

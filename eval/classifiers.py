@@ -96,7 +96,7 @@ def compare(
     levels = [(u, k) for u in (uncertainty or [None]) for k in noise]
     counts = {(m, *level): [0, 0, 0, 0] for m in methods for level in levels}  # nearest, total, right, wrong
     hits = {key: [] for key in counts}  # per response, in one order for every method
-    confident = {key: [] for key in counts}  # per response, the top probability
+    confident = {key: [] for key in counts}  # per response, the probability of its answer
     usage = []
     for u, k in levels:
         noisy = scale_noise(
@@ -119,7 +119,10 @@ def compare(
             t, rates = out["t"], out["omega_measured"]
             for name, method in used.items():
                 results = method.identify(t, rates, out["wheel_speed"])
-                confident[(name, u, k)] += [max(p.values()) for p in method.probabilities(results)]
+                # the probability the method gives its own answer
+                confident[(name, u, k)] += [
+                    p[r["nearest"]] for p, r in zip(method.probabilities(results), results)
+                ]
                 tally = counts[(name, u, k)]
                 for r in results:
                     hit = r["nearest"] == candidates[index].name
@@ -150,13 +153,14 @@ def compare(
     return rows
 
 
-RELIABILITY_BINS = 10  # of equal width in the top probability, as Guo et al. (2017) draw them
+RELIABILITY_BINS = 10  # of equal width in the answer's probability, as Guo et al. (2017) draw them
 
 
 def reliability(confidence: np.ndarray, correct: np.ndarray) -> dict:
-    """The expected calibration error of the top probabilities ``confidence`` (n,) against whether
-    that answer was right (``correct`` (n,)): the bins' |accuracy - mean confidence| weighted by
-    their share of the responses; and the bins themselves, [count, mean confidence, accuracy]."""
+    """The expected calibration error of the probabilities ``confidence`` (n,) that the method gave
+    its answers, against whether they were right (``correct`` (n,)): the bins' |accuracy - mean
+    confidence| weighted by their share of the responses; and the bins, [count, mean confidence,
+    accuracy]."""
     edges = np.linspace(0.0, 1.0, RELIABILITY_BINS + 1)
     which = np.clip(np.searchsorted(edges, confidence, side="right") - 1, 0, RELIABILITY_BINS - 1)
     bins, ece = [], 0.0
@@ -218,8 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument(
         "--reliability", type=output_file(".png", ".pdf", ".svg"), default=None,
-        help="also draw the reliability diagrams: each method's accuracy against its top probability, a "
-        "panel per sequence and noise (at --uncertainty 1 where it is given, else at the first value)",
+        help="also draw the reliability diagrams: each method's accuracy against the probability of its "
+        "answer, a panel per sequence and noise (at --uncertainty 1 where given, else at the first value)",
     )  # fmt: skip
     parser.add_argument(
         "--assume-noise", action="store_true",
@@ -302,7 +306,7 @@ def read_rows(path: Path) -> list[dict]:
 
 
 def plot_reliability(rows: list[dict], path: Path) -> None:
-    """Reliability diagrams: each bin's accuracy against its mean top probability, a line per
+    """Reliability diagrams: each bin's accuracy against its mean probability of the answer, a line per
     method, a panel per sequence and noise, at the reference uncertainty (1x) where the rows hold
     it, else at their first level; the diagonal is a calibrated method."""
     plt = pyplot()
@@ -321,7 +325,7 @@ def plot_reliability(rows: list[dict], path: Path) -> None:
         ax.plot([0, 1], [0, 1], color="0.6", lw=0.6, ls="--")
         level = "" if panel[2] is None else f", uncertainty {panel[2]:g}x"
         ax.set_title(f"{panel[0]}, {panel[1]:g}x noise{level}", fontsize=9)
-        ax.set_xlabel("top probability (bin mean)")
+        ax.set_xlabel("probability of the answer (bin mean)")
         ax.set_ylabel("answers right")
         ax.set_xlim(0.0, 1.02)
         ax.set_ylim(0.0, 1.02)

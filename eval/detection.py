@@ -103,8 +103,11 @@ def detection_limits(rows: list[dict]) -> dict:
     limits = {}
     for row in rows:
         limits.setdefault(row["method"], None)
-        if row["flagged"] >= DETECTED and row["mass_error_kg"] > 0 and limits[row["method"]] is None:
-            limits[row["method"]] = row["mass_error_kg"]
+        if row["flagged"] >= DETECTED and row["mass_error_kg"] > 0:
+            found = limits[row["method"]]
+            limits[row["method"]] = (
+                row["mass_error_kg"] if found is None else min(found, row["mass_error_kg"])
+            )
     return limits
 
 

@@ -45,5 +45,6 @@ def test_the_limit_is_the_first_error_flagged_often_enough():
     ]
     assert detection_limits(rows) == {"m": 100}
     assert detection_limits(rows[:2]) == {"m": None}
+    assert detection_limits(rows[::-1]) == {"m": 100}  # the smallest, in any order given
     with pytest.raises(KeyError):
         detection_limits([{"method": "m"}])

@@ -40,6 +40,7 @@ even the nearest is beyond the chi-square quantile ``1 - alpha`` (``classify_tel
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -230,8 +231,15 @@ def estimate_inertia(
         torques = torch.as_tensor(np.stack([thr.torque_about(c) for c in np.broadcast_to(com, (R, 3))]))
     per_thruster = openings[None, :, None, :] * torques[:, None]  # (R, n, 3, N) N m s at nominal output
     steady = -dt_s * torch.eye(3, dtype=torch.float64).expand(R, n, 3, 3)
-    # a tilt theta of thruster k turns its torque by theta x tau_k = -tau_k x theta: linear in theta
-    turned = -skew(torques.transpose(-1, -2))  # (R, N, 3, 3): torque change per unit rotation
+    # a tilt theta of couple k turns its torque by theta x tau_k = -[tau_k]x theta; of a thruster at
+    # arm a_k from the centre of mass, its force: a_k x (theta x F_k) = -[a_k]x [F_k]x theta
+    if thr.torque is not None:
+        turned = -skew(torques.transpose(-1, -2))  # (R, N, 3, 3): torque change per unit rotation
+    else:
+        arms = (
+            torch.as_tensor(thr.positions) - torch.as_tensor(np.array(np.broadcast_to(com, (R, 3))))[:, None]
+        )
+        turned = -skew(arms) @ skew(torch.as_tensor(thr.forces))
     tilts = (openings[None, :, :, None, None] * turned[:, None]).permute(0, 1, 3, 2, 4).flatten(-2)
     tilt_sigma = uncertainty * manifest.uncertainty.thruster_tilt_sigma
     tilts = tilts if tilt_sigma > 0 else tilts[..., :0]  # (R, n, 3, 3 N) N m s per rad
@@ -327,8 +335,10 @@ def classify_telemetry(
     (6 degrees of freedom), with the estimate and its 1-sigma. Thrusters by position: each
     configuration is tried with its own centre of mass, and the estimate is the nearest one's.
     ``configurations``: the candidates (default: every configuration of the manifest).
-    ``uncertainty`` > 0: the thrusters' tilts are estimated too (``estimate_inertia``), and each
-    candidate's inertia is as uncertain as the bus's errors make it (``bus_covariance``)."""
+    ``uncertainty`` > 0: the thrusters' tilts are estimated too (``estimate_inertia``), each
+    candidate's inertia is as uncertain as the bus's errors make it (``bus_covariance``), and the
+    answer is the most likely candidate under those spreads. ``log_likelihood``: of the estimate
+    under each candidate; ``inertia_sigma``: the estimate's own 1-sigma."""
     configurations = list(manifest.configurations if configurations is None else configurations)
     names = [c.name for c in configurations]
     R, C = len(rates), len(names)
@@ -344,16 +354,17 @@ def classify_telemetry(
                                com=coms, window=window, uncertainty=uncertainty)  # fmt: skip
         parameters, covariance = fit.parameters.unflatten(0, (R, C)), fit.covariance.unflatten(0, (R, C))
     diff = parameters - targets  # (R, C, 6)
-    if uncertainty > 0:  # what the bus's errors leave unknown of each candidate's inertia
-        covariance = covariance + torch.stack(
-            [bus_covariance(manifest, c, uncertainty) for c in configurations]
-        )
-    d2 = (diff * torch.linalg.solve(covariance.expand(R, C, 6, 6), diff[..., None])[..., 0]).sum(-1)
+    spread = covariance.expand(R, C, 6, 6)  # of the estimate about each candidate's inertia
+    if uncertainty > 0:  # and what the bus's errors leave unknown of that inertia
+        spread = spread + torch.stack([bus_covariance(manifest, c, uncertainty) for c in configurations])
+    d2 = (diff * torch.linalg.solve(spread, diff[..., None])[..., 0]).sum(-1)
+    loglik = -0.5 * (d2 + torch.linalg.slogdet(spread)[1] + 6 * math.log(2 * math.pi))  # (R, C)
     own = lambda x, r, c: x[r, min(c, x.shape[1] - 1)]  # noqa: E731  the fit of configuration c
     threshold = float(chi2.ppf(1.0 - alpha, 6))
     results = []
     for r in range(d2.shape[0]):
-        nearest = int(torch.argmin(d2[r]))
+        # with the bus's errors the candidates' spreads differ: the most likely, not the nearest
+        nearest = int(torch.argmax(loglik[r]) if uncertainty > 0 else torch.argmin(d2[r]))
         known = bool(d2[r, nearest] <= threshold)
         others = sorted(float(v) for v in d2[r])
         sigma = own(covariance, r, nearest).diagonal().sqrt()
@@ -361,6 +372,7 @@ def classify_telemetry(
             "configuration": names[nearest] if known else "unknown", "known": known,
             "nearest": names[nearest], "margin": others[1] - others[0] if C > 1 else None,
             "distances": {name: float(v) for name, v in zip(names, d2[r])}, "threshold": threshold,
+            "log_likelihood": {name: float(v) for name, v in zip(names, loglik[r])},
             "inertia": inertia_matrix(own(parameters, r, nearest)).tolist(),
             "inertia_sigma": dict(zip(PARAMETERS, sigma.tolist())),
         })  # fmt: skip

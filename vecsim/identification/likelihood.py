@@ -136,7 +136,10 @@ def residual_model(
     1..T-1 (..., L), L = 3 (T - 1), and the factor D (..., L, P') of its error covariance: a
     measured response r ~ N(nominal, sigma^2 I + D D^T) to first order, sigma^2 the third value.
     ``uncertainty`` (as given to ``simulated_responses``) adds the gyro's scale and misalignment:
-    a reading (E + G) w moves by G_ij times the nominal response's axis j, on axis i."""
+    a reading (E + G) w moves by G_ij times the nominal response's axis j, on axis i. (Their error
+    in the measured first sample, G w_0, also moves the rate the simulation starts from; at the
+    shipped manifests' 1e-4 rad/s initial rates and 1e-4 errors that is 1e-8 rad/s, and is left
+    out.)"""
     responses = responses[..., 1:, :]
     nominal = responses[..., 0, :, :].flatten(-2)
     D = (responses[..., 1:, :, :] - responses[..., :1, :, :]).flatten(-2).transpose(-1, -2)

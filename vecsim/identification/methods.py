@@ -68,7 +68,8 @@ class SoftDTW:
     def calibrate(self, manifest: Manifest, sequence: Sequence, configurations: list, seed: int = 2**30 + 2):
         """Fit the temperature to simulated responses of the manifest's spacecraft (``seed``'s)."""
         series, truth = calibration_series(self.classifier, manifest, sequence, configurations, seed, 0.0)
-        self.temperature = fit_temperature(self.classifier.distances(series), truth)
+        order = [self.classifier.configurations.index(c.name) for c in configurations]  # its columns
+        self.temperature = fit_temperature(self.classifier.distances(series), np.array(order)[truth])
 
     def probabilities(self, results: list[dict]) -> list[dict] | None:
         """Per result, the probability of each candidate (name -> p); None without a temperature."""
@@ -187,9 +188,7 @@ class LeastSquares(_Classical):
 
     @staticmethod
     def log_likelihood(result: dict, name: str) -> float:
-        """Of the inertia estimate under configuration ``name``: minus half its Mahalanobis^2
-        (the estimate's covariance is the same under every candidate)."""
-        return -0.5 * result["distances"][name]
+        return result["log_likelihood"][name]
 
 
 class Likelihood(_Classical):

@@ -133,7 +133,7 @@ def rotate(vectors: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
     """``vectors`` (*S, K, 3) turned by the rotation vectors ``rotation`` (*S, K, 3) rad
     (Rodrigues' formula, exact at any angle)."""
     angle = rotation.norm(dim=-1, keepdim=True)
-    axis = rotation / angle.clamp_min(1e-300)
+    axis = torch.where(angle > 0, rotation / torch.where(angle > 0, angle, 1.0), 0.0)  # none: no turn
     along = (axis * vectors).sum(-1, keepdim=True) * axis
     cos, sin = torch.cos(angle), torch.sin(angle)
     return vectors * cos + cross(axis, vectors) * sin + along * (1.0 - cos)
@@ -187,6 +187,8 @@ def plant_as_built(
     """The plant of ``craft``'s spacecraft (batch *S) whose batch axis ``axis`` runs over
     ``configurations`` (one may stand for every index of it, as in ``Plant.of_configurations``),
     with ``realisation``'s per-recording draws and ``craft``'s output errors in place of its own."""
+    if axis < 0:
+        raise ValueError(f"axis must count from the front of the batch shape, got {axis}")
     if len(configurations) == 1:
         inertia, com = massprops_as_built(configurations[0], manifest, craft)
     else:

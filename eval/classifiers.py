@@ -37,6 +37,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from agents.figures import pyplot
 from agents.run_folder import RunError, load_run
@@ -98,6 +99,10 @@ def compare(
     hits = {key: [] for key in counts}  # per response, in one order for every method
     confident = {key: [] for key in counts}  # per response, the probability of its answer
     usage = []
+    # on stderr, and only where it is a terminal: one step per method and configuration at each level
+    bar = tqdm(
+        total=len(levels) * len(stages) * len(methods), desc=label or folder.name, disable=None, leave=False
+    )
     for u, k in levels:
         noisy = scale_noise(
             manifest, sensor=k if vary != "actuation" else 1.0, actuation=k if vary != "sensor" else 1.0
@@ -119,6 +124,7 @@ def compare(
             t, rates = out["t"], out["omega_measured"]
             for name, method in used.items():
                 results = method.identify(t, rates, out["wheel_speed"])
+                bar.update(1)
                 # the probability the method gives its own answer
                 confident[(name, u, k)] += [
                     p[r["nearest"]] for p, r in zip(method.probabilities(results), results)
@@ -131,6 +137,7 @@ def compare(
                     tally[2] += bool(hit and r["known"])
                     tally[3] += bool(r["known"] and not hit)
                 tally[1] += len(results)
+    bar.close()
     on_time, energy = (float(np.mean(v)) for v in zip(*usage)) if usage else (float("nan"),) * 2
     rows = []
     for (method, u, k), (correct, total, known_right, wrong) in counts.items():

@@ -41,8 +41,7 @@ bench: $(VENV)/.installed
 	$(PY) -m eval.bench sim
 
 # Every figure of docs/ from the committed runs in results/, without training: plots of their
-# sequences and classifiers, the robustness sweep of results/default, and the figures of the
-# identification outside the model from its saved rows.
+# sequences and classifiers, and the robustness sweep of results/default.
 FIGURES := docs/figures
 figures: $(VENV)/.installed
 	rm -f $(FIGURES)/*.png $(FIGURES)/robustness.csv
@@ -50,8 +49,6 @@ figures: $(VENV)/.installed
 	$(PY) -m eval.plots --run results/speed-50 --out $(FIGURES) --prefix speed-50_
 	$(PY) -m eval.plots --run results/fuel-50 --out $(FIGURES) --prefix fuel-50_
 	$(PY) -m eval.robustness --run results/default --seeds 3 --out $(FIGURES)
-	for m in deployer deployer6; do $(PY) -m eval.classifiers --rows results/uncertainty/$$m.json \
-		--plot $(FIGURES)/uncertainty_$$m.png --reliability $(FIGURES)/reliability_$$m.png >/dev/null || exit 1; done
 
 # The runs of results/ again, from scratch (about half an hour on 2 cores for the trainings, some
 # hours for the identification tables; each replaces its folder only once its new files stand).
@@ -85,6 +82,7 @@ results: $(VENV)/.installed
 		--series 100 --noise 1,2,4 --methods softdtw,lsq,likelihood --paired --json > results/classifiers-deployer.json.tmp
 	$(PY) -m eval.classifiers --runs results/design6-fuel-likelihood $(E)/deployer6-thrusters4 $(E)/deployer6-3211z \
 		--series 300 --noise 1,2 --methods likelihood,softdtw,lsq --paired --json > results/classifiers-deployer6.json.tmp
+	mkdir -p results/uncertainty
 	$(PY) -m eval.classifiers --runs results/default results/design-speed $(E)/3211 --series 50 $(U) \
 		> results/uncertainty/deployer.json.tmp
 	$(PY) -m eval.classifiers --runs $(E)/deployer6-thrusters4 results/design6-fuel-likelihood-u1 --series 10 $(U) \

@@ -51,10 +51,6 @@ COLUMNS = ["method", "payload", "mass_error_kg", "responses", "flagged", "ci_low
 def heavier(manifest: Manifest, payload: str, error: float) -> Manifest:
     """The manifest with ``error`` kg added to ``payload``'s mass (its shape and place kept)."""
     data = copy.deepcopy(read_toml(Path(manifest.source), "manifest", ManifestError))
-    if payload not in data.get("payloads", {}):
-        raise UsageError(
-            f"--payload {payload!r} is not a payload of {manifest.name} ({', '.join(data['payloads'])})"
-        )
     data["payloads"][payload]["mass"] = data["payloads"][payload]["mass"] + error
     return parse_manifest(data, source=f"{manifest.source} with {payload} {error:+g} kg")
 

@@ -52,7 +52,7 @@ from vecsim.inputs.manifest import Manifest, steps_in
 from vecsim.inputs.sequence import Sequence
 from vecsim.physics.actuators import pwm_on_time, valve_step
 from vecsim.physics.dynamics import cross, rotate_to_body
-from vecsim.physics.hardware import exact_spacecraft, massprops_as_built
+from vecsim.physics.hardware import bus_inertia_sigma, exact_spacecraft, massprops_as_built
 from vecsim.physics.noise import draw_realisation
 from vecsim.physics.rollout import check_gyro_times
 
@@ -302,11 +302,9 @@ def bus_covariance(manifest: Manifest, config, uncertainty: float) -> torch.Tens
     of the manifest's ``[uncertainty]`` times ``uncertainty`` give, its central inertia's and its
     centre of mass's (the latter to first order, by central differences of
     ``vecsim.physics.hardware.massprops_as_built``)."""
-    known, bus = manifest.uncertainty, manifest.bus.inertia
-    moments = [uncertainty * known.bus_inertia_sigma * bus[i, i] for i in range(3)]
-    products = [uncertainty * known.bus_product_sigma * np.sqrt(bus[i, i] * bus[j, j])
-                for i, j in ((0, 1), (0, 2), (1, 2))]  # fmt: skip
-    covariance = torch.diag(torch.tensor(moments + products, dtype=torch.float64) ** 2)
+    known = manifest.uncertainty
+    sigma = uncertainty * torch.as_tensor(inertia_parameters(bus_inertia_sigma(manifest)))  # (6,)
+    covariance = torch.diag(sigma**2)
     sigma, h = uncertainty * known.bus_com_sigma, 1e-3  # m
     if sigma > 0:
         craft = exact_spacecraft(manifest, (6,), draw_realisation(manifest, (6,), None))

@@ -31,7 +31,7 @@ from scipy.stats import chi2
 from vecsim.inputs.manifest import Manifest
 from vecsim.inputs.sequence import Sequence
 from vecsim.physics.dynamics import Plant, initial_state
-from vecsim.physics.hardware import exact_spacecraft, plant_as_built
+from vecsim.physics.hardware import bus_inertia_sigma, exact_spacecraft, plant_as_built
 from vecsim.physics.noise import draw_realisation
 from vecsim.physics.rollout import check_gyro_times, gyro_period_steps, run_sequence
 
@@ -67,11 +67,9 @@ def hardware_moves(manifest: Manifest, uncertainty: float) -> list[tuple[str, tu
     scale and misalignment move the reading, not the dynamics (``residual_model``)."""
     if uncertainty == 0.0:
         return []
-    known, bus, k = manifest.uncertainty, manifest.bus.inertia, uncertainty
-    out = [("bus_inertia_error", ((i, i),), k * known.bus_inertia_sigma * bus[i, i]) for i in range(3)]
-    for i, j in ((0, 1), (0, 2), (1, 2)):
-        product = k * known.bus_product_sigma * math.sqrt(bus[i, i] * bus[j, j])
-        out.append(("bus_inertia_error", ((i, j), (j, i)), product))
+    known, bus, k = manifest.uncertainty, bus_inertia_sigma(manifest), uncertainty
+    out = [("bus_inertia_error", ((i, i),), k * bus[i, i]) for i in range(3)]
+    out += [("bus_inertia_error", ((i, j), (j, i)), k * bus[i, j]) for i, j in ((0, 1), (0, 2), (1, 2))]
     out += [("bus_com_offset", ((i,),), k * known.bus_com_sigma) for i in range(3)]
     thr = manifest.thrusters
     directions = thr.torque.T if thr.torque is not None else thr.forces  # (N, 3): what a tilt turns

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from vecsim.inputs.limits import UNCERTAINTY_LIMIT
@@ -69,6 +70,16 @@ def check_uncertainty(manifest: Manifest, uncertainty: float) -> None:
             )
 
 
+def bus_inertia_sigma(manifest: Manifest) -> np.ndarray:
+    """(3, 3) kg m^2: the 1-sigma of each entry of the bus's central inertia error at the
+    ``[uncertainty]`` section's level: each moment's relative sigma times it, each product's
+    relative sigma times the geometric mean of its two moments."""
+    known, moments = manifest.uncertainty, manifest.bus.inertia.diagonal()
+    relative = np.full((3, 3), known.bus_product_sigma)
+    np.fill_diagonal(relative, known.bus_inertia_sigma)
+    return relative * np.sqrt(np.outer(moments, moments))
+
+
 def draw_spacecraft(
     manifest: Manifest, count: int, seed: int, uncertainty: float = 1.0, *, dtype=torch.float64, device=None
 ) -> Spacecraft:
@@ -78,7 +89,7 @@ def draw_spacecraft(
     ``uncertainty`` is: only the deviations' sizes change."""
     check_uncertainty(manifest, uncertainty)
     generator = torch.Generator().manual_seed(seed)
-    noise, known, bus = manifest.noise, manifest.uncertainty, manifest.bus
+    noise, known = manifest.noise, manifest.uncertainty
     n, m = manifest.n_thrusters, manifest.n_wheels
 
     def normal(*shape):
@@ -89,14 +100,11 @@ def draw_spacecraft(
         "wheel_voltage_scale": 1.0 + noise.wheel_voltage_sigma * normal(m),
         "dipole_scale": 1.0 + noise.dipole_sigma * normal(3),
     }
-    moments = torch.as_tensor(bus.inertia.diagonal().copy())
-    products = torch.sqrt(moments[:, None] * moments[None, :])  # the geometric mean of each pair
     upper = torch.triu(normal(3, 3), diagonal=1)
-    relative = torch.diag_embed(known.bus_inertia_sigma * normal(3))
-    relative = relative + known.bus_product_sigma * (upper + upper.transpose(-1, -2))
+    unit = torch.diag_embed(normal(3)) + upper + upper.transpose(-1, -2)  # symmetric, standard normal
     by_position = manifest.thrusters.torque is None
     deviations = {
-        "bus_inertia_error": uncertainty * relative * products,
+        "bus_inertia_error": uncertainty * unit * torch.as_tensor(bus_inertia_sigma(manifest)),
         "bus_com_offset": uncertainty * known.bus_com_sigma * normal(3),
         "thruster_rotation": uncertainty * known.thruster_tilt_sigma * normal(n, 3),
         "thruster_position_offset": uncertainty * known.thruster_position_sigma * normal(n, 3) * by_position,

@@ -320,6 +320,8 @@ CASES = [
     (classifiers, ["--runs", "{run}", "--uncertainty", "0,1", "--plot", "{tmp}/u.txt"], "must end in .png or .pdf or .svg"),
     (classifiers, ["--runs", "{run}", "--uncertainty", "0,1", "--plot", "{afile}"], "must end in"),
     (classifiers, ["--rows", "{afile}"], "--rows {afile}: not the JSON of eval.classifiers --json"),
+    (classifiers, ["--runs", "{run}", "--reliability", "{tmp}/r.txt"], "must end in .png or .pdf or .svg"),
+    (classifiers, ["--runs", "{run}", "--reliability", "{two_npz}"], "must end in .png or .pdf or .svg"),
     (classifiers, ["--rows", "{deep}"], "--rows {deep}: not the JSON of eval.classifiers --json"),
     (classifiers, ["--rows", "{forever}"], "not the rows of eval.classifiers --json (each with sequence"),
     (classifiers, ["--rows", "{latin1}"], "--rows {latin1}: not the JSON of eval.classifiers --json"),

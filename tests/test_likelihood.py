@@ -1,11 +1,21 @@
 """Multiple-model likelihood: the true configuration without noise, a calibrated statistic with it."""
 
+import math
+
 import numpy as np
 import pytest
+import torch
 from scipy.stats import chi2
 
 from tests.helpers import SEQUENCE, noiseless
-from vecsim.identification.likelihood import classify_by_likelihood, perturbations
+from vecsim.identification.likelihood import (
+    SHARED_TURN,
+    classify_by_likelihood,
+    perturbations,
+    residual_model,
+    simulated_responses,
+    whitened,
+)
 from vecsim.identification.methods import build_method
 from vecsim.inputs.manifest import load_manifest
 from vecsim.inputs.sequence import load_sequence
@@ -89,3 +99,37 @@ def test_the_limit_told_the_reference_level_is_the_marginal_method():
 
     assert answers("limit", uncertainty=1.0) == answers("marginal")
     assert answers("limit") == answers("likelihood")
+
+
+def test_error_columns_from_rest_answer_as_each_start_s_own():
+    """The error columns are simulated from rest for every start that turns the body by under
+    ``SHARED_TURN`` over the sequence: the log-likelihoods stay within a nat of those with the
+    columns from each start, and a batch answers as its recordings alone; a start beyond it gets
+    its own columns, exactly."""
+    manifest = load_manifest("deployer6")
+    sequence = load_sequence(SEQUENCE, manifest)
+    craft = draw_spacecraft(manifest, 4, seed=3, uncertainty=1.0)
+    out = simulate(manifest, 2, sequence, realisations=4, seed=9, spacecraft=craft)
+    t, rates = out["t"], torch.as_tensor(out["omega_measured"])
+    duration = float(sequence.durations.sum())
+    fast = rates + 2 * SHARED_TURN / duration  # turns the body by over 2 SHARED_TURN
+    assert (rates[:, 0].norm(dim=-1) * duration < SHARED_TURN).all()
+
+    def answered(rates):
+        results = classify_by_likelihood(manifest, sequence, t, rates, uncertainty=1.0)
+        return torch.tensor([list(r["log_likelihood"].values()) for r in results], dtype=torch.float64)
+
+    def own_columns(rates):  # every start simulated with its own error columns
+        with torch.no_grad():
+            responses, _ = simulated_responses(
+                manifest, sequence.actions, sequence.durations, manifest.configurations, rates[:, 0],
+                uncertainty=1.0,
+            )  # fmt: skip
+        nominal, D, noise = residual_model(manifest, responses, 1.0)
+        quad, logdet = whitened((rates - rates[:, :1])[:, None, 1:].flatten(-2) - nominal, D, noise)
+        return -0.5 * (quad + logdet + nominal.shape[-1] * math.log(2 * math.pi))
+
+    shared = answered(rates)
+    assert (shared - own_columns(rates)).abs().max() < 1.0
+    assert torch.allclose(torch.cat([answered(rates[r : r + 1]) for r in range(4)]), shared, rtol=1e-12)
+    assert torch.allclose(answered(fast), own_columns(fast), rtol=1e-12, atol=1e-9)

@@ -1,10 +1,14 @@
 """Multiple-model identification: which configuration's simulated response explains the telemetry.
 
 For each candidate configuration the commanded sequence is simulated without noise from the
-measured initial rate, and so, in the same batch, is one spacecraft per error source moved by its
-1-sigma from the manifest: each thruster's output, each wheel's voltage, each rod's dipole, each
-axis of the disturbance torque, and each axis of the initial rate (the measured first sample is off
-by the gyro bias and one sample of white noise). Both measured and simulated rates are taken
+measured initial rate, and so is one spacecraft per error source moved by its 1-sigma from the
+manifest: each thruster's output, each wheel's voltage, each rod's dipole, each axis of the
+disturbance torque, and each axis of the initial rate (the measured first sample is off by the
+gyro bias and one sample of white noise). Those error columns are simulated once, from rest, for
+every recording whose initial rate turns the body by under ``SHARED_TURN`` over the sequence:
+they change with the start by a relative ``|omega0| T`` (0.1-0.5% at the shipped manifests' 1e-4
+rad/s), below the 1-sigma linearisation's own error, and it makes a batch of R recordings cost
+about R + P simulations instead of R (1 + P). Both measured and simulated rates are taken
 relative to their first sample, which cancels the gyro bias. To first order in the errors the
 residual ``r = (w_m - w_m[0]) - (w_sim - w_sim[0])`` over samples 1..T-1 (3 (T - 1) numbers) is
 then Gaussian,
@@ -35,6 +39,7 @@ from vecsim.physics.hardware import bus_inertia_sigma, exact_spacecraft, plant_a
 from vecsim.physics.noise import draw_realisation
 from vecsim.physics.rollout import check_gyro_times, gyro_period_steps, run_sequence
 
+SHARED_TURN = 0.01  # rad: below it a start shares the error columns simulated from rest
 ERROR_SOURCES = (  # realisation field, manifest sigma (noise.<name>), nominal value
     ("thruster_scale", "thruster_scale_sigma"),
     ("wheel_voltage_scale", "wheel_voltage_sigma"),
@@ -87,16 +92,18 @@ def hardware_moves(manifest: Manifest, uncertainty: float) -> list[tuple[str, tu
 
 def simulated_responses(
     manifest: Manifest, actions: torch.Tensor, durations, configurations, omega0: torch.Tensor,
-    min_on_smoothing: float = 0.0, uncertainty: float = 0.0,
+    min_on_smoothing: float = 0.0, uncertainty: float = 0.0, perturbed: bool = True,
 ):  # fmt: skip
     """Body rates (R, C, 1 + P, T, 3) rad/s relative to the first sample: for each of R initial rates
     omega0 (R, 3) and C configurations, the nominal response to ``actions`` (S, A) over slots of
     ``durations`` (S,) s, then one per ``perturbations`` (the initial rate's last), with one per
-    ``hardware_moves(manifest, uncertainty)`` before the initial rate's; and the usage of the same
-    spacecraft (``vecsim.physics.rollout.run_sequence``). Differentiable in ``actions``;
-    ``min_on_smoothing`` > 0 takes the thrusters' minimum on-time through its smooth surrogate
-    (``agents.design``)."""
+    ``hardware_moves(manifest, uncertainty)`` before the initial rate's (``perturbed`` False: the
+    nominal alone, P = 0); and the usage of the same spacecraft
+    (``vecsim.physics.rollout.run_sequence``). Differentiable in ``actions``; ``min_on_smoothing``
+    > 0 takes the thrusters' minimum on-time through its smooth surrogate (``agents.design``)."""
     moves, hardware = perturbations(manifest), hardware_moves(manifest, uncertainty)
+    if not perturbed:
+        moves, hardware = [], []
     R, C, V = len(omega0), len(configurations), 1 + len(moves) + len(hardware)
     shape = (R, C, V)
     nominal = draw_realisation(manifest, shape, None)
@@ -165,8 +172,8 @@ def residual_model(
 
 
 def whitened(residual: torch.Tensor, D: torch.Tensor, noise: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """r^T C^-1 r and log det C of residuals (..., L) under C = noise I + D D^T (D (..., L, P)), by
-    the Woodbury identity: P x P solves only."""
+    """r^T C^-1 r and log det C of residuals (..., L) under C = noise I + D D^T (D (..., L, P),
+    broadcast against the residuals), by the Woodbury identity: P x P solves only."""
     small = torch.eye(D.shape[-1], dtype=torch.float64) + D.transpose(-1, -2) @ D / noise  # (..., P, P)
     projected = D.transpose(-1, -2) @ residual[..., None]  # (..., P, 1)
     quad = (residual**2).sum(-1) / noise - (projected * torch.linalg.solve(small, projected)).sum(
@@ -190,18 +197,29 @@ def classify_by_likelihood(
     period = 1.0 / manifest.gyro.rate_hz
     check_gyro_times(t, period)
     rates = torch.as_tensor(rates, dtype=torch.float64)
+    starts = rates[:, 0]
     with torch.no_grad():
-        responses, _ = simulated_responses(
-            manifest, sequence.actions, sequence.durations, configurations, rates[:, 0],
-            uncertainty=uncertainty,
-        )  # (R, C, V, T', 3)  # fmt: skip
-    if responses.shape[-2] != rates.shape[-2]:
-        raise ValueError(
-            f"the sequence gives {responses.shape[-2]} gyro samples at {manifest.gyro.rate_hz:g} Hz, the "
-            f"telemetry {rates.shape[-2]}: not the telemetry of this sequence"
-        )
+        own, _ = simulated_responses(
+            manifest, sequence.actions, sequence.durations, configurations, starts, perturbed=False
+        )  # (R, C, 1, T', 3): each from its own start
+        if own.shape[-2] != rates.shape[-2]:
+            raise ValueError(
+                f"the sequence gives {own.shape[-2]} gyro samples at {manifest.gyro.rate_hz:g} Hz, the "
+                f"telemetry {rates.shape[-2]}: not the telemetry of this sequence"
+            )
+        # the error columns from rest serve every start that turns the body by under SHARED_TURN
+        # over the sequence: they change with the start by a relative |omega0| T
+        alone = starts.norm(dim=-1) * float(sequence.durations.sum()) > SHARED_TURN
+        rest = torch.zeros((1, 3), dtype=torch.float64)
+        columns = [simulated_responses(manifest, sequence.actions, sequence.durations, configurations,
+                                       start, uncertainty=uncertainty)[0]
+                   for start in (rest, starts[alone]) if len(start)]  # fmt: skip
+    _, D, noise = residual_model(manifest, columns[0], uncertainty)  # (1, C, L, P), shared by the batch
+    if alone.any():
+        D = D.expand(len(rates), *D.shape[1:]).clone()  # (R, C, L, P)
+        D[alone] = residual_model(manifest, columns[-1], uncertainty)[1]
     measured = (rates - rates[:, :1])[:, None, 1:].flatten(-2)  # (R, 1, L): sample 0 is relative to itself
-    nominal, D, noise = residual_model(manifest, responses, uncertainty)  # (R, C, L), (R, C, L, P)
+    nominal = own[..., 0, 1:, :].flatten(-2)  # (R, C, L)
     dims = nominal.shape[-1]
     quad, logdet = whitened(measured - nominal, D, noise)
     loglik = -0.5 * (quad + logdet + dims * math.log(2 * math.pi))  # (R, C)

@@ -12,8 +12,10 @@ sensor's, the actuation's, or both, the default) multiplied by each ``--noise`` 
 response is classified by each method: ``softdtw``, the folder's classifier (calibrated at 1x);
 ``lsq``, the least-squares inertia estimate (``vecsim.identification.least_squares``);
 ``likelihood``, the multiple-model likelihood (``vecsim.identification.likelihood``);
-``marginal``, the same with the manifest's ``[uncertainty]`` integrated out. The model-based
-methods assume the manifest's 1x noise too (``--assume-noise``: each row's).
+``marginal``, the same with the manifest's ``[uncertainty]`` integrated out; ``limit`` and
+``limit-mc``, the Bayes classifier told each row's noise and hardware deviations, linearised and by
+Monte Carlo over 2,000 hardware draws (``vecsim.identification.methods``). The other model-based
+methods assume the manifest's 1x noise (``--assume-noise``: each row's).
 
 ``--uncertainty`` draws the truth outside the model: at each multiplier of the manifest's
 ``[uncertainty]`` section, the same ``--series`` spacecraft (``vecsim.physics.hardware``) with
@@ -42,7 +44,7 @@ from tqdm import tqdm
 from agents.figures import pyplot
 from agents.run_folder import RunError, load_run
 from eval.robustness import mcnemar, wilson
-from vecsim.identification.methods import HARDWARE_SEED, METHODS, build_method
+from vecsim.identification.methods import HARDWARE_SEED, METHODS, TOLD, build_method
 from vecsim.inputs.cli import (
     UsageError,
     bounded_int,
@@ -111,10 +113,8 @@ def compare(
         if assume_noise and k not in told:
             told[k] = {m: identifiers[m] if m == "softdtw" else made(m, noisy) for m in methods}
         used = dict(told[k] if assume_noise else identifiers)
-        if "limit" in used:  # told the truth: this level's noise and hardware deviations
-            used["limit"] = build_method(
-                "limit", classifier, noisy, sequence, candidates, uncertainty=u or 0.0
-            )
+        for name in set(used) & set(TOLD):  # told the truth: this level's noise and hardware deviations
+            used[name] = build_method(name, classifier, noisy, sequence, candidates, uncertainty=u or 0.0)
         for index, stage in enumerate(stages):
             out = simulate(
                 noisy, stage, sequence, realisations=series, seed=seed + 1000 * index, spacecraft=craft

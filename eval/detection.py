@@ -25,7 +25,7 @@ from pathlib import Path
 
 from agents.run_folder import RunError, load_run
 from eval.robustness import wilson
-from vecsim.identification.methods import HARDWARE_SEED, METHODS, build_method
+from vecsim.identification.methods import HARDWARE_SEED, METHODS, TOLD, build_method
 from vecsim.inputs.cli import (
     UsageError,
     bounded_int,
@@ -44,7 +44,7 @@ from vecsim.physics.noise import scale_noise
 from vecsim.physics.simulate import simulate
 
 DETECTED = 0.95  # share of responses flagged "unknown" that detects an error
-CHOICES = [m for m in METHODS if m != "limit"]  # the limit is told the truth, here none it could be told
+CHOICES = [m for m in METHODS if m not in TOLD]  # the limit is told the truth, here none it could be told
 COLUMNS = ["method", "payload", "mass_error_kg", "responses", "flagged", "ci_low", "ci_high", "as_own"]
 
 

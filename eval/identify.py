@@ -50,7 +50,7 @@ import torch
 from agents.run_folder import RunError, TrainedRun, load_run, run_owning
 from vecsim.identification.classifier import BarycenterClassifier, ClassifierError
 from vecsim.identification.least_squares import PARAMETERS, inertia_parameters
-from vecsim.identification.methods import METHODS, SoftDTW, build_method
+from vecsim.identification.methods import METHODS, TOLD, SoftDTW, build_method
 from vecsim.identification.preprocessing import TelemetryError, telemetry_series
 from vecsim.identification.telemetry import check_rates, read_telemetry, read_wheel_speeds
 from vecsim.inputs.cli import (
@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--telemetry", type=input_file, required=True, help="CSV t,wx,wy,wz (s, rad/s) or a simulate npz"
     )
     p.add_argument(
-        "--method", choices=[m for m in METHODS if m != "limit"], default="softdtw",  # limit: told the truth
+        "--method", choices=[m for m in METHODS if m not in TOLD], default="softdtw",  # limit: told the truth
         help="softdtw: the soft-DTW barycenter classifier (default); lsq: least-squares inertia "
         "estimate and the nearest configuration in Mahalanobis distance (needs wheel speeds); "
         "likelihood: the configuration whose simulated response is the most likely (multiple models); "

@@ -183,19 +183,15 @@ def whitened(residual: torch.Tensor, D: torch.Tensor, noise: float) -> tuple[tor
     return quad, logdet
 
 
-def classify_by_likelihood(
-    manifest: Manifest, sequence: Sequence, t: np.ndarray, rates: np.ndarray, alpha: float = 1e-3,
-    configurations=None, uncertainty: float = 0.0,
-) -> list[dict]:  # fmt: skip
-    """Per telemetry series (rates (R, T, 3) rad/s at the manifest's gyro rate, t (T,) s from 0):
-    the most likely configuration, "unknown" when its chi-square statistic is beyond the quantile
-    1 - ``alpha``, the statistic and log-likelihood of every candidate (default: every
-    configuration of the manifest). ``uncertainty`` > 0 integrates out the manifest's
-    ``[uncertainty]`` deviations times it too, linearised as the output errors are."""
-    configurations = list(manifest.configurations if configurations is None else configurations)
-    names = [c.name for c in configurations]
-    period = 1.0 / manifest.gyro.rate_hz
-    check_gyro_times(t, period)
+def residuals(
+    manifest: Manifest, sequence: Sequence, t: np.ndarray, rates: np.ndarray, configurations: list,
+    uncertainty: float = 0.0,
+) -> tuple[torch.Tensor, torch.Tensor, float, torch.Tensor]:  # fmt: skip
+    """Of telemetry series (rates (R, T, 3) rad/s at the manifest's gyro rate, t (T,) s from 0)
+    against C ``configurations``: the residuals (R, C, L) from each candidate's nominal response
+    from the series' own start, the factor D (1 or R, C, L, P) and noise of their covariance
+    (``residual_model``), and the responses from rest (1, C, 1 + P, T, 3) its columns came from."""
+    check_gyro_times(t, 1.0 / manifest.gyro.rate_hz)
     rates = torch.as_tensor(rates, dtype=torch.float64)
     starts = rates[:, 0]
     with torch.no_grad():
@@ -219,20 +215,40 @@ def classify_by_likelihood(
         D = D.expand(len(rates), *D.shape[1:]).clone()  # (R, C, L, P)
         D[alone] = residual_model(manifest, columns[-1], uncertainty)[1]
     measured = (rates - rates[:, :1])[:, None, 1:].flatten(-2)  # (R, 1, L): sample 0 is relative to itself
-    nominal = own[..., 0, 1:, :].flatten(-2)  # (R, C, L)
-    dims = nominal.shape[-1]
-    quad, logdet = whitened(measured - nominal, D, noise)
-    loglik = -0.5 * (quad + logdet + dims * math.log(2 * math.pi))  # (R, C)
-    threshold = float(chi2.ppf(1.0 - alpha, dims))
+    return measured - own[..., 0, 1:, :].flatten(-2), D, noise, columns[0]
+
+
+def ranked(names: list[str], loglik: torch.Tensor, known: torch.Tensor, distances: torch.Tensor, threshold):
+    """One result per series: the most likely of ``names`` by ``loglik`` (R, C), "unknown" where
+    ``known`` (R,) is False, with every candidate's ``distances`` (R, C) and log-likelihood."""
     results = []
-    for r in range(len(rates)):
+    for r in range(len(loglik)):
         best = int(torch.argmax(loglik[r]))
-        known = bool(quad[r, best] <= threshold)
-        ranked = sorted(loglik[r].tolist(), reverse=True)
+        order = sorted(loglik[r].tolist(), reverse=True)
         results.append({
-            "configuration": names[best] if known else "unknown", "known": known, "nearest": names[best],
-            "margin": ranked[0] - ranked[1] if len(names) > 1 else None,
-            "distances": {n: float(q) for n, q in zip(names, quad[r])}, "threshold": threshold,
+            "configuration": names[best] if known[r] else "unknown", "known": bool(known[r]),
+            "nearest": names[best], "margin": order[0] - order[1] if len(names) > 1 else None,
+            "distances": {n: float(q) for n, q in zip(names, distances[r])}, "threshold": threshold,
             "log_likelihood": {n: float(v) for n, v in zip(names, loglik[r])},
         })  # fmt: skip
     return results
+
+
+def classify_by_likelihood(
+    manifest: Manifest, sequence: Sequence, t: np.ndarray, rates: np.ndarray, alpha: float = 1e-3,
+    configurations=None, uncertainty: float = 0.0,
+) -> list[dict]:  # fmt: skip
+    """Per telemetry series (rates (R, T, 3) rad/s at the manifest's gyro rate, t (T,) s from 0):
+    the most likely configuration, "unknown" when its chi-square statistic is beyond the quantile
+    1 - ``alpha``, the statistic and log-likelihood of every candidate (default: every
+    configuration of the manifest). ``uncertainty`` > 0 integrates out the manifest's
+    ``[uncertainty]`` deviations times it too, linearised as the output errors are."""
+    configurations = list(manifest.configurations if configurations is None else configurations)
+    residual, D, noise, _ = residuals(manifest, sequence, t, rates, configurations, uncertainty)
+    dims = residual.shape[-1]
+    quad, logdet = whitened(residual, D, noise)
+    loglik = -0.5 * (quad + logdet + dims * math.log(2 * math.pi))  # (R, C)
+    threshold = float(chi2.ppf(1.0 - alpha, dims))
+    best = loglik.argmax(-1, keepdim=True)
+    return ranked([c.name for c in configurations], loglik, quad.gather(-1, best)[:, 0] <= threshold, quad,
+                  threshold)  # fmt: skip

@@ -20,6 +20,9 @@ and what else the method knows (least squares: the inertia estimate with its 1-s
   chi-square quantile 1 - alpha; assumes the hardware is the manifest's.
 - ``limit``: the same likelihood told the noise and the hardware deviations' size the recordings
   were drawn with (``Limit``): the Bayes classifier, to first order in the errors.
+- ``limit-mc``: the Bayes classifier told the same, by Monte Carlo over the hardware
+  (``vecsim.identification.monte_carlo``): thousands of spacecraft drawn and simulated, the output
+  errors kept linear; no open set.
 - ``marginal``: the same likelihood with the hardware deviations of the manifest's
   ``[uncertainty]`` (bus inertia and centre of mass, thruster and wheel tilts, gyro scale and
   misalignment) integrated out at their stated size, linearised as the actuation errors are: the
@@ -41,6 +44,7 @@ from scipy.optimize import minimize_scalar
 from vecsim.identification.classifier import BarycenterClassifier
 from vecsim.identification.least_squares import classify_telemetry
 from vecsim.identification.likelihood import classify_by_likelihood
+from vecsim.identification.monte_carlo import classify_by_monte_carlo, hardware_shifts
 from vecsim.identification.preprocessing import TelemetryError, telemetry_series
 from vecsim.inputs.manifest import Manifest
 from vecsim.inputs.massprops import Configuration
@@ -217,6 +221,28 @@ class LeastSquaresUnderUncertainty(LeastSquares):
     uncertainty = 1.0
 
 
+class MonteCarloLimit(_Classical):
+    """``limit-mc``: the Bayes classifier told the noise and the hardware deviations' size, by
+    Monte Carlo over the hardware (``vecsim.identification.monte_carlo``): the check that the
+    linearised ``limit`` is the limit. The draws are made once, for every recording."""
+
+    name, measure, needs_wheel_speeds = "limit-mc", "-log evidence", False
+
+    def __init__(self, manifest, sequence, configurations, alpha: float = 1e-3, uncertainty: float = 0.0):
+        super().__init__(manifest, sequence, configurations, alpha)
+        self.shifts = hardware_shifts(manifest, sequence, self.configurations, uncertainty)
+
+    def identify(self, t: np.ndarray, rates: np.ndarray, wheel_speed=None, source: str = "") -> list[dict]:
+        """Per series of rates (R, T, 3) rad/s at the manifest's gyro rate, times t (T,) s from 0."""
+        return classify_by_monte_carlo(
+            self.manifest, self.sequence, t, rates, self.configurations, self.shifts
+        )
+
+    @staticmethod
+    def log_likelihood(result: dict, name: str) -> float:
+        return result["log_likelihood"][name]
+
+
 class Limit(Likelihood):
     """The Bayes classifier of recordings whose noise and hardware deviations are those of
     ``manifest`` and ``uncertainty`` times its ``[uncertainty]``, when the method is told both: the
@@ -231,6 +257,7 @@ class Limit(Likelihood):
         self.uncertainty = uncertainty
 
 
+TOLD = ("limit", "limit-mc")  # told the truth the recordings were drawn with
 METHODS = {
     method.name: method
     for method in (
@@ -241,6 +268,7 @@ METHODS = {
         LearnedUnderUncertainty,
         LeastSquaresUnderUncertainty,
         Limit,
+        MonteCarloLimit,
     )
 }
 HARDWARE_SEED = 7919  # added to a seed for the spacecraft's hardware, apart from every recording's
@@ -256,13 +284,13 @@ def build_method(
     uncertainty: float = 0.0,
 ):
     """The method ``name`` (a key of ``METHODS``) for a recording of ``sequence`` on ``manifest``;
-    ``limit`` is told the ``uncertainty`` the recordings were drawn with."""
+    ``limit`` and ``limit-mc`` are told the ``uncertainty`` the recordings were drawn with."""
     if name not in METHODS:
         raise ValueError(f"unknown identification method {name!r}; known: {', '.join(METHODS)}")
     if name == "softdtw":
         return SoftDTW(classifier)
     if name == "softdtw-hw":
         return LearnedUnderUncertainty(classifier, manifest, sequence, configurations)
-    if name == "limit":
-        return Limit(manifest, sequence, configurations, alpha, uncertainty)
+    if name in TOLD:
+        return METHODS[name](manifest, sequence, configurations, alpha, uncertainty)
     return METHODS[name](manifest, sequence, configurations, alpha)

@@ -54,7 +54,7 @@ figures: $(VENV)/.installed
 # hours for the identification tables; each replaces its folder only once its new files stand).
 # results/README.md names each run's command.
 E := results/excite
-U := --noise 1,2 --uncertainty 0,0.5,1,2,4 --methods limit,marginal,likelihood,lsq-hw,lsq,softdtw-hw,softdtw \
+U := --noise 1,2 --uncertainty 0,0.5,1,2,4 --methods limit,limit-mc,marginal,likelihood,lsq-hw,lsq,softdtw-hw,softdtw \
 	--assume-noise --paired --json
 results: $(VENV)/.installed
 	$(PY) -m agents.train --num-envs 16 --scenario speed --total-frames 5120 --n-steps 20 \

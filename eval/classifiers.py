@@ -39,6 +39,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import binom
 from tqdm import tqdm
 
 from agents.figures import pyplot
@@ -179,6 +180,20 @@ def reliability(confidence: np.ndarray, correct: np.ndarray) -> dict:
         bins.append([n, conf, acc])
         ece += n / len(confidence) * abs(acc - conf) if n else 0.0
     return {"ece": ece, "reliability": bins}
+
+
+def chance_ece(bins: list) -> float:
+    """The expected calibration error that a perfectly calibrated method shows on as few responses
+    as ``reliability``'s ``bins`` hold, from sampling alone: each bin's expected |k/n - p| for k
+    right of n, binomial at its mean confidence p, weighted as the ECE is. An ECE near it is as
+    calibrated as the responses can show."""
+    total = sum(n for n, _, _ in bins)
+    expected = 0.0
+    for n, p, _ in bins:
+        if n:
+            k = np.arange(n + 1)
+            expected += n / total * float((binom.pmf(k, n, p) * np.abs(k / n - p)).sum())
+    return expected
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -328,7 +343,12 @@ def plot_reliability(rows: list[dict], path: Path) -> None:
     for ax, panel in zip(axes.flat, panels):
         for r in (r for r in rows if (r["sequence"], r["noise"], r["uncertainty"]) == panel):
             filled = [(conf, acc) for _, conf, acc in r["reliability"] if conf is not None]
-            ax.plot(*zip(*filled), marker="o", ms=3, label=f"{r['method']} (ECE {r['ece']:.3f})")
+            ax.plot(
+                *zip(*filled),
+                marker="o",
+                ms=3,
+                label=f"{r['method']} (ECE {r['ece']:.3f}, chance {chance_ece(r['reliability']):.3f})",
+            )
         ax.plot([0, 1], [0, 1], color="0.6", lw=0.6, ls="--")
         level = "" if panel[2] is None else f", uncertainty {panel[2]:g}x"
         ax.set_title(f"{panel[0]}, {panel[1]:g}x noise{level}", fontsize=9)
@@ -348,15 +368,15 @@ def print_table(rows: list[dict]) -> None:
     hardware, paired = rows[0]["uncertainty"] is not None, "p_mcnemar" in rows[0]
     against = f" only it / only {rows[0]['against']} (McNemar p) |" if paired else ""
     print(f"| sequence | method | {rows[0]['vary']} noise |{' uncertainty |' * hardware} accuracy (95% CI) | "
-          f"right / wrong / unknown | ECE | slots | thruster s | wheel J |{against}")  # fmt: skip
+          f"right / wrong / unknown | ECE (chance) | slots | thruster s | wheel J |{against}")  # fmt: skip
     print("| --- " * (9 + hardware + paired) + "|")
     for r in rows:
         level = f" {r['uncertainty']:g}x |" if hardware else ""
         pair = f" {r['only_this']} / {r['only_against']} ({r['p_mcnemar']:.2g}) |" if paired else ""
         print(f"| {r['sequence']} | {r['method']} | {r['noise']:g}x |{level} {r['accuracy']:.3f} "
               f"({r['ci_low']:.3f}-{r['ci_high']:.3f}) | {r['right']:.2f} / {r['wrong']:.2f} / "
-              f"{r['unknown']:.2f} | {r['ece']:.3f} | {r['slots']} | {r['thruster_on_time_s']:.1f} | "
-              f"{r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
+              f"{r['unknown']:.2f} | {r['ece']:.3f} ({chance_ece(r['reliability']):.3f}) | {r['slots']} | "
+              f"{r['thruster_on_time_s']:.1f} | {r['wheel_energy_j']:.0f} |{pair}")  # fmt: skip
 
 
 def main(argv=None) -> int:

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from eval.classifiers import COLUMNS, main, reliability
+from eval.classifiers import COLUMNS, chance_ece, main, reliability
 from eval.excite import main as excite
 from vecsim.identification.methods import fit_temperature, softmax
 
@@ -129,6 +129,19 @@ def test_the_calibration_error_of_a_hand_made_table():
     assert table["ece"] == pytest.approx(4 / 6 * 0.2 + 2 / 6 * 0.05)
     assert table["reliability"][9] == [4, pytest.approx(0.95), 0.75] and table["reliability"][5][0] == 2
     assert sum(n for n, _, _ in table["reliability"]) == 6
+
+
+def test_the_calibration_error_of_chance_alone():
+    """A calibrated method's ECE from sampling alone: one response at 0.5 is off by 0.5 whichever
+    way it falls, certain answers by nothing, and the expectation over 4 at 0.75 is
+    E|k/4 - 0.75| = 40.5/256 (binomial); simulated calibrated answers average it."""
+    assert chance_ece([[1, 0.5, 1.0]] + [[0, None, None]] * 9) == pytest.approx(0.5)
+    assert chance_ece([[5, 1.0, 1.0]]) == pytest.approx(0.0)
+    assert chance_ece([[4, 0.75, 0.5]]) == pytest.approx(0.158203125)
+    rng = np.random.default_rng(1)
+    confidence = np.full(4, 0.75)
+    drawn = [reliability(confidence, rng.random(4) < 0.75)["ece"] for _ in range(20000)]
+    assert np.mean(drawn) == pytest.approx(0.158203125, abs=0.005)
 
 
 def test_temperature_scaling_recovers_the_temperature_that_drew_the_labels():

@@ -41,7 +41,8 @@ bench: $(VENV)/.installed
 	$(PY) -m eval.bench sim
 
 # Every figure of docs/ from the committed runs in results/, without training: plots of their
-# sequences and classifiers, and the robustness sweep of results/default.
+# sequences and classifiers, the robustness sweep of results/default, and the accuracy against
+# hardware uncertainty with the reliability diagrams of results/uncertainty/.
 FIGURES := docs/figures
 figures: $(VENV)/.installed
 	rm -f $(FIGURES)/*.png $(FIGURES)/robustness.csv
@@ -49,6 +50,8 @@ figures: $(VENV)/.installed
 	$(PY) -m eval.plots --run results/speed-50 --out $(FIGURES) --prefix speed-50_
 	$(PY) -m eval.plots --run results/fuel-50 --out $(FIGURES) --prefix fuel-50_
 	$(PY) -m eval.robustness --run results/default --seeds 3 --out $(FIGURES)
+	for m in deployer deployer6; do $(PY) -m eval.classifiers --rows results/uncertainty/$$m.json \
+		--plot $(FIGURES)/uncertainty_$$m.png --reliability $(FIGURES)/reliability_$$m.png > /dev/null || exit 1; done
 
 # The runs of results/ again, from scratch (about half an hour on 2 cores for the trainings, some
 # hours for the identification tables; each replaces its folder only once its new files stand).

@@ -78,9 +78,14 @@ results: $(VENV)/.installed
 	$(PY) -m eval.excite file --sequence configs/sequences/thrusters4.json --manifest deployer6 \
 		--out $(E)/deployer6-thrusters4 --overwrite
 	$(PY) -m eval.excite 3211 --axis z --slots 5 --budget-s 15.5 --manifest deployer6 --out $(E)/deployer6-3211z --overwrite
+	$(PY) -m eval.excite file --sequence configs/sequences/thrusters5.json --manifest deployer6 \
+		--out $(E)/deployer6-thrusters5 --overwrite
 	for u in 0 1; do $(PY) -m agents.design --manifest deployer6 --scenario fuel --distance likelihood \
 		--uncertainty $$u --min-slots 4 --max-slots $$((4 + u)) --starts 2 --init configs/sequences/thrusters4.json \
 		--no-progress --out results/design6-fuel-likelihood$$([ $$u = 1 ] && echo -u1) --overwrite || exit 1; done
+	$(PY) -m agents.design --manifest deployer6 --scenario speed --distance likelihood --uncertainty 1 \
+		--min-slots 5 --max-slots 5 --starts 2 --init configs/sequences/thrusters4.json --no-progress \
+		--out results/design6-speed-likelihood-u1 --overwrite
 	$(PY) -m eval.classifiers --runs results/default results/design-speed $(E)/pitch $(E)/prbs $(E)/3211 $(E)/chirp \
 		--series 100 --noise 1,2,4 --methods softdtw,lsq,likelihood --paired --json > results/classifiers-deployer.json.tmp
 	$(PY) -m eval.classifiers --runs results/design6-fuel-likelihood $(E)/deployer6-thrusters4 $(E)/deployer6-3211z \
@@ -88,10 +93,18 @@ results: $(VENV)/.installed
 	mkdir -p results/uncertainty
 	$(PY) -m eval.classifiers --runs results/default results/design-speed $(E)/3211 --series 50 $(U) \
 		> results/uncertainty/deployer.json.tmp
-	$(PY) -m eval.classifiers --runs $(E)/deployer6-thrusters4 results/design6-fuel-likelihood-u1 --series 10 $(U) \
-		> results/uncertainty/deployer6.json.tmp
+	$(PY) -m eval.classifiers --runs $(E)/deployer6-thrusters4 results/design6-fuel-likelihood-u1 \
+		results/design6-fuel-likelihood --series 30 $(U) > results/uncertainty/deployer6.json.tmp
+	$(PY) -m eval.classifiers --runs $(E)/deployer6-thrusters4 $(E)/deployer6-thrusters5 \
+		results/design6-speed-likelihood-u1 --series 100 --noise 1,2 --uncertainty 1 \
+		--methods marginal,limit,likelihood,lsq-hw,softdtw-hw,softdtw --assume-noise --paired --json \
+		> results/uncertainty/deployer6-goal.json.tmp
+	$(PY) -m eval.detection --run $(E)/deployer6-thrusters4 --payload P6 --mass-errors 0,50,100,200,400 --series 20 \
+		--noise 2 --uncertainty 1 --methods marginal,lsq-hw,softdtw-hw,likelihood --json \
+		> results/uncertainty/deployer6-detection.json.tmp
 	for f in results/classifiers-deployer results/classifiers-deployer6 results/uncertainty/deployer \
-		results/uncertainty/deployer6; do mv $$f.json.tmp $$f.json; done
+		results/uncertainty/deployer6 results/uncertainty/deployer6-goal results/uncertainty/deployer6-detection; do \
+		mv $$f.json.tmp $$f.json; done
 
 clean-venv:
 	rm -rf $(VENV)

@@ -20,7 +20,7 @@ def test_a_folder_gives_a_row_per_method_and_noise(tmp_path, capsys, monkeypatch
     rows = json.loads(capsys.readouterr().out)
     assert [(r["method"], r["noise"]) for r in rows] == [
         (m, k)
-        for m in ("softdtw", "lsq", "likelihood", "marginal", "softdtw-hw", "lsq-hw", "limit")
+        for m in ("softdtw", "lsq", "likelihood", "marginal", "softdtw-hw", "lsq-hw", "limit", "limit-mc")
         for k in (1.0, 2.0)
     ]
     for row in rows:

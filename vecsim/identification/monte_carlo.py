@@ -41,6 +41,7 @@ DRAWS = 2000  # spacecraft per configuration: a few seconds of the batched simul
 SEED = 2**30 + 3  # the draws' seed, apart from any command's recordings and hardware
 
 
+@torch.no_grad()
 def hardware_shifts(
     manifest: Manifest, sequence: Sequence, configurations: list, uncertainty: float, draws: int = DRAWS,
     seed: int = SEED,
@@ -49,11 +50,6 @@ def hardware_shifts(
     ``uncertainty`` (output errors nominal) move each configuration's response from rest, relative
     to its first sample over samples 1..T-1, from the exact hardware's."""
     rest = torch.zeros((1, 3), dtype=torch.float64)
-    with torch.no_grad():
-        return _shifts(manifest, sequence, configurations, uncertainty, draws, seed, rest)
-
-
-def _shifts(manifest, sequence, configurations, uncertainty, draws, seed, rest) -> torch.Tensor:
     exact, _ = simulated_responses(
         manifest, sequence.actions, sequence.durations, configurations, rest, perturbed=False
     )  # (1, C, 1, T, 3)
